@@ -23,24 +23,27 @@ import sys
 import tempfile
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-for _lib in ("/usr/lib/freecad-python3/lib", "/usr/lib/freecad/lib"):
-    if os.path.isdir(_lib) and _lib not in sys.path:
-        sys.path.append(_lib)
+import numpy as np
 
-import numpy as np  # noqa: E402
+from _paths import ROOT
 
-import evaluator as ev_mod  # noqa: E402
-import methods  # noqa: E402
+import evaluator as ev_mod
+import methods
 
 SHARED_CAD = os.path.join(os.path.dirname(ROOT), "shared", "cad")
 SAMPLE_TOOLS = ("punch", "die", "cross_punch")
 NAGATA_SWEEP = ((0.2, 1.0), (0.05, 0.25), (0.005, 0.025))   # (radial %, normal deg)
-MAX_ELEMENTS = 300_000
-MAX_ELEMENTS_FREEFORM = 60_000   # files with free-form faces: evaluated point by point
-RUN_TIMEOUT = 300
+LIMITS = {   # the defaults of the command-line options of the same names
+    # a sweep does not start a run predicted to have more elements than this ...
+    "max_elements": 100_000,
+    # ... or on files with free-form faces (evaluated point by point through FreeCAD) this
+    "max_elements_freeform": 30_000,
+    # seconds of wall time (runs and their evaluation) one method's sweep may take on a file
+    "sweep_budget": 40.0,
+    # seconds one child run (a conversion, a mesh) may take before it is killed
+    "run_timeout": 150.0,
+}
+BRACKET = 3.0   # errors of the two runs around the target further apart: one more run between
 
 
 def sample_files(tmp):
@@ -73,14 +76,15 @@ def shared_files():
 
 
 class FileBench:
-    def __init__(self, path, work, log):
+    def __init__(self, path, work, log, limits):
         from NagataWB.cad import read_shape
-        self.path, self.work, self.log = path, work, log
+        self.path, self.work, self.log, self.limits = path, work, log, limits
         self.name = os.path.basename(path)
         self.shape = read_shape(path)
         self.size = self.shape.BoundBox.DiagonalLength
         self.evaluator = ev_mod.Evaluator(self.shape)
         self.rows = []
+        self.sweeps = {}
         self.count = 0
 
     def run(self, method, params, label):
@@ -88,17 +92,21 @@ class FileBench:
         out = os.path.join(self.work, "%s_%03d" % (method, self.count))
         t0 = time.perf_counter()
         info = methods.run("gmsh" if method.startswith("gmsh") else method, self.path, params,
-                           out, RUN_TIMEOUT)
+                           out, self.limits["run_timeout"])
         row = {"file": self.name, "method": method, "label": label, "params": params}
         row.update({k: info[k] for k in ("seconds", "peak_rss_mb", "nodes", "elements", "tri",
-                                         "quad", "exit_code", "error", "pipeline_max_distance")
+                                         "quad", "exit_code", "error", "pipeline_max_distance",
+                                         "child_wall_seconds")
                     if k in info})
         if "error" not in info:
+            t1 = time.perf_counter()
             try:
                 row.update(self._measure(method, out))
             except Exception as exc:  # a mesh the evaluator cannot read is a failed run
                 row["error"] = "evaluation: %s: %s" % (type(exc).__name__, exc)
-        self.log("  %-8s %-26s %s  (%.1f s)" % (method, label, _brief(row), time.perf_counter() - t0))
+            row["eval_seconds"] = time.perf_counter() - t1
+        row["wall_seconds"] = time.perf_counter() - t0
+        self.log("  %-8s %-26s %s  (%.1f s)" % (method, label, _brief(row), row["wall_seconds"]))
         self.rows.append(row)
         return row
 
@@ -118,32 +126,98 @@ class FileBench:
 
     def max_elements(self):
         freeform = any(v == "freeform" for v in self.evaluator.kinds.values())
-        return MAX_ELEMENTS_FREEFORM if freeform else MAX_ELEMENTS
+        return min(self.limits["max_elements"], self.limits["max_elements_freeform"]) \
+            if freeform else self.limits["max_elements"]
 
     def refine(self, method, first, step, target, exponent, quick, params_of):
         """Refine one size parameter until the measured maximum distance reaches target:
         the next value is predicted from the error's order (exponent) and the last
         measurement, bounded so the sweep keeps several points on the curve.  When the
         first value already reaches the target, coarser values are tried first so that
-        the target is bracketed (the comparison is at equal error, not at a finer mesh)."""
+        the target is bracketed (the comparison is at equal error, not at a finer mesh).
+        No run is started that is predicted (elements ~ value^-2 on a surface, cost ~
+        elements) to exceed max_elements or the method's time budget on this file; the
+        reason the sweep ended is recorded in self.sweeps[method]."""
+        spent = [0.0]
+        budget = self.limits["sweep_budget"]
+
+        def go(value):
+            row = self.run(method, params_of(value), "%s=%.4g" % (step, value))
+            spent[0] += row["wall_seconds"]
+            return row
+
+        def done(reason):
+            self.sweeps[method] = {"stopped": reason, "wall_seconds": spent[0], "runs": runs[0]}
+            if reason in ("element cap", "time budget"):
+                self.log("  %-8s sweep stopped: %s (%.0f s spent)" % (method, reason, spent[0]))
+
+        def tightened(reason):
+            """Once the target is bracketed by runs whose errors are more than BRACKET
+            apart, one more run at the value interpolated log-log between them to hit the
+            target, so the figures at equal error are interpolated over a short span."""
+            ok = [r for r in self.rows if r["method"] == method and "error" not in r]
+            above = [r for r in ok if r["max_distance"] > target]
+            below = [r for r in ok if r["max_distance"] <= target]
+            if quick or not above or not below:
+                return done(reason)
+            a = min(above, key=lambda r: r["max_distance"])
+            b = max(below, key=lambda r: r["max_distance"])
+            if a["max_distance"] <= BRACKET * max(b["max_distance"], 1e-300) or b["max_distance"] <= 0:
+                return done(reason)
+            va, vb = a["params"][step], b["params"][step]
+            w = (math.log(target) - math.log(a["max_distance"])) / (
+                math.log(b["max_distance"]) - math.log(a["max_distance"]))
+            v = math.exp(math.log(va) + min(max(w, 0.2), 0.8) * (math.log(vb) - math.log(va)))
+            startup = max(b.get("child_wall_seconds", 0.0) - b["seconds"], 0.0)
+            grow = min((vb / v) ** 2, 1.0)
+            if spent[0] + startup + (b["wall_seconds"] - startup) * grow > budget:
+                return done(reason)
+            go(v)
+            runs[0] += 1
+            return done(reason + ", tightened")
+
+        runs = [1]
         value = first
-        row = self.run(method, params_of(value), "%s=%.4g" % (step, value))
+        row = go(value)
         if "error" not in row and row["max_distance"] <= target:
             for _ in range(1 if quick else 4):
+                if spent[0] + row["wall_seconds"] > budget:
+                    return done("time budget")
+                previous = row
                 value *= 2.5
-                row = self.run(method, params_of(value), "%s=%.4g" % (step, value))
+                row = go(value)
+                runs[0] += 1
                 if "error" in row or row["max_distance"] > target:
-                    return
-            return
+                    return tightened("bracketed")
+                if row["elements"] == previous["elements"]:
+                    return done("coarsest mesh")   # the mesh no longer changes with the size
+            return done("coarsest tried")
         for _ in range(3 if quick else 9):
-            if "error" in row or row.get("elements", 0) > self.max_elements():
-                break
+            if "error" in row:
+                return done("failed")
             err = row["max_distance"]
             if err <= target:
-                break
+                return tightened("reached")
             ratio = (0.85 * target / err) ** (1.0 / exponent)
-            value *= min(max(ratio, 0.25), 0.6)
-            row = self.run(method, params_of(value), "%s=%.4g" % (step, value))
+            nxt = value * min(max(ratio, 0.25), 0.6)
+            grow = (value / nxt) ** 2
+            cap = self.max_elements()
+            if row["elements"] * grow > cap:
+                nxt = value * math.sqrt(row["elements"] / cap)
+                if nxt > 0.9 * value:
+                    return done("element cap")
+                grow = cap / row["elements"]
+            # the child's start-up is paid once per run, the rest grows with the elements
+            startup = max(row.get("child_wall_seconds", 0.0) - row["seconds"], 0.0)
+            predicted = startup + (row["wall_seconds"] - startup) * grow
+            if spent[0] + predicted > budget:
+                return done("time budget")
+            value = nxt
+            row = go(value)
+            runs[0] += 1
+        if "error" not in row and row["max_distance"] <= target:
+            return tightened("reached")
+        return done("run limit")
 
 
 def _brief(row):
@@ -154,9 +228,10 @@ def _brief(row):
         row["max_jump_deg"], row["seconds"], row["peak_rss_mb"])
 
 
-def bench_file(path, work, is_sample, quick, log):
+def bench_file(path, work, is_sample, quick, log, limits):
     log("%s" % os.path.basename(path))
-    fb = FileBench(path, work, log)
+    t0 = time.perf_counter()
+    fb = FileBench(path, work, log, limits)
     default = fb.run("nagata", {}, "default (0.02 %, 0.1 deg)")
     if is_sample and not quick:
         for radial, normal in NAGATA_SWEEP:
@@ -176,7 +251,8 @@ def bench_file(path, work, is_sample, quick, log):
             "faces": len(fb.shape.Faces),
             "face_kinds": {k: sum(1 for v in fb.evaluator.kinds.values() if v == k)
                            for k in sorted(set(fb.evaluator.kinds.values()))},
-            "target_distance": target, "rows": fb.rows}
+            "target_distance": target, "rows": fb.rows, "sweeps": fb.sweeps,
+            "wall_seconds": time.perf_counter() - t0}
 
 
 # ------------------------------------------------------------------ matching and reporting
@@ -227,7 +303,8 @@ def summarise(files):
             rec[m] = {"row": hit, "interpolated": interp,
                       "failed": [r["error"] for r in f["rows"] if r["method"] == m and "error" in r],
                       "best": min((r["max_distance"] for r in f["rows"]
-                                   if r["method"] == m and "error" not in r), default=None)}
+                                   if r["method"] == m and "error" not in r), default=None),
+                      "stopped": f.get("sweeps", {}).get(m, {}).get("stopped")}
         out.append(rec)
     return out
 
@@ -248,6 +325,23 @@ def tables(files, summary, machine, seconds, sample_source, partial):
                                       machine["numpy"], machine.get("freecad", "?"),
                                       machine.get("gmsh", "?"), seconds,
                                       (" Partial run: " + partial) if partial else ""))
+    if "load_average_start" in machine:
+        L.append("")
+        L.append("Load average (1, 5, 15 min) at the start %s, at the end %s." % (
+            " / ".join("%.2f" % x for x in machine["load_average_start"]),
+            " / ".join("%.2f" % x for x in machine.get("load_average_end", ()))))
+    if "limits" in machine:
+        lim = machine["limits"]
+        L.append("")
+        L.append("Sweep limits: no run predicted above %d elements (%d on files with free-form "
+                 "faces) or beyond %g s of runs and evaluation per method and file; each run "
+                 "killed after %g s." % (lim["max_elements"], lim["max_elements_freeform"],
+                                         lim["sweep_budget"], lim["run_timeout"]))
+    wall = [f for f in files if "wall_seconds" in f]
+    if wall:
+        L.append("")
+        L.append("Wall time per file (runs and evaluation): " + ", ".join(
+            "%s %.0f s" % (f["file"], f["wall_seconds"]) for f in wall) + ".")
     L.append("")
     L.append("Sample tools: %s. Third-party files: ../shared/cad." % sample_source)
     L.append("")
@@ -287,6 +381,8 @@ def tables(files, summary, machine, seconds, sample_source, partial):
             r, ip = s[m]["row"], s[m]["interpolated"]
             if r is None:
                 why = ("not reached (best %s)" % _fmt(s[m]["best"])) if s[m]["best"] is not None else "no run"
+                if s[m]["stopped"]:
+                    why += "; sweep stopped: " + s[m]["stopped"]
                 if s[m]["failed"]:
                     why += "; failed: " + s[m]["failed"][-1].replace("|", "/")[:120]
                 L.append("|  |  | %s | %s |  |  |  |  |  |" % (m, why))
@@ -299,7 +395,10 @@ def tables(files, summary, machine, seconds, sample_source, partial):
 
 
 def targets(summary):
-    """The issue's four targets per sample tool: value, threshold, met."""
+    """The issue's targets per sample tool: ratios at equal error.  Where a method's sweep
+    ended before reaching the project's error, the bounds its finest run gives (it would
+    need more elements, nodes and time than that run) are reported instead, marked
+    "at_least" / "at_most"; the normal and jump ratios are then undetermined."""
     out = []
     for s in summary:
         if not s.get("sample") or "nagata_error" in s:
@@ -310,24 +409,34 @@ def targets(summary):
             rec["exact"] = True   # plane-only: every method is exact, nothing to compare
             out.append(rec)
             continue
+        finest = {m: max((r for r in s["rows_of_file"] if r["method"] == m and "error" not in r),
+                         key=lambda r: r["elements"], default=None) for m in COMPARED}
         f = s["facets"]
         if f["interpolated"]:
             rec["facets_element_ratio"] = f["interpolated"]["elements"] / n["elements"]
-        g = [s[m] for m in ("gmsh_tri6", "gmsh_quad9") if s[m]["row"] is not None]
-        if g:
-            for m in ("gmsh_tri6", "gmsh_quad9"):
-                if s[m]["row"] is None:
-                    continue
-                r, ip = s[m]["row"], s[m]["interpolated"]
-                rec[m] = {"node_ratio": n["nodes"] / ip["nodes"],
-                          "normal_ratio": n["max_normal_deg"] / ip["max_normal_deg"] if ip["max_normal_deg"] else None,
-                          "jump_ratio": n["max_jump_deg"] / ip["max_jump_deg"] if ip["max_jump_deg"] else None,
-                          "time_ratio": n["seconds"] / ip["seconds"],
-                          "elements": r["elements"], "nodes": r["nodes"],
-                          # False: even the coarsest run was below the target error
-                          "bracketed": any(x["method"] == m and "error" not in x and x["max_distance"] > s["target"]
-                                           for x in s["rows_of_file"]),
-                          "error_ratio": r["max_distance"] / s["target"]}
+        elif finest["facets"] is not None:
+            rec["facets_element_ratio_at_least"] = finest["facets"]["elements"] / n["elements"]
+            rec["facets_finest"] = {"elements": finest["facets"]["elements"],
+                                    "max_distance": finest["facets"]["max_distance"]}
+        for m in ("gmsh_tri6", "gmsh_quad9"):
+            if s[m]["row"] is None:
+                r = finest[m]
+                if r is not None:
+                    rec[m] = {"reached": False, "elements": r["elements"], "nodes": r["nodes"],
+                              "max_distance": r["max_distance"],
+                              "node_ratio_at_most": n["nodes"] / r["nodes"],
+                              "time_ratio_at_most": n["seconds"] / r["seconds"] if r["seconds"] else None}
+                continue
+            r, ip = s[m]["row"], s[m]["interpolated"]
+            rec[m] = {"reached": True, "node_ratio": n["nodes"] / ip["nodes"],
+                      "normal_ratio": n["max_normal_deg"] / ip["max_normal_deg"] if ip["max_normal_deg"] else None,
+                      "jump_ratio": n["max_jump_deg"] / ip["max_jump_deg"] if ip["max_jump_deg"] else None,
+                      "time_ratio": n["seconds"] / ip["seconds"],
+                      "elements": r["elements"], "nodes": r["nodes"],
+                      # False: even the coarsest run was below the target error
+                      "bracketed": any(x["method"] == m and "error" not in x and x["max_distance"] > s["target"]
+                                       for x in s["rows_of_file"]),
+                      "error_ratio": r["max_distance"] / s["target"]}
         out.append(rec)
     return out
 
@@ -372,7 +481,6 @@ def plots(files, out_dir):
 
 
 def main(argv=None):
-    global MAX_ELEMENTS, MAX_ELEMENTS_FREEFORM
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("files", nargs="*")
     ap.add_argument("--out", default=os.path.join(ROOT, "bench"))
@@ -380,8 +488,15 @@ def main(argv=None):
     ap.add_argument("--skip-shared", action="store_true", help="only the sample tools")
     ap.add_argument("--rewrite", action="store_true",
                     help="no runs: rewrite the tables, targets and plots from OUT/compare.json")
-    ap.add_argument("--max-elements", type=int, default=MAX_ELEMENTS,
-                    help="stop a sweep once a run has more elements (default %(default)s)")
+    ap.add_argument("--max-elements", type=int, default=LIMITS["max_elements"],
+                    help="start no run predicted to have more elements (default %(default)s)")
+    ap.add_argument("--max-elements-freeform", type=int, default=LIMITS["max_elements_freeform"],
+                    help="the same on files with free-form faces (default %(default)s)")
+    ap.add_argument("--sweep-budget", type=float, default=LIMITS["sweep_budget"],
+                    help="seconds of runs and evaluation one method's sweep may take on one "
+                         "file; no run is started that is predicted to exceed it (default %(default)s)")
+    ap.add_argument("--run-timeout", type=float, default=LIMITS["run_timeout"],
+                    help="seconds before one run is killed and recorded as failed (default %(default)s)")
     ap.add_argument("--merge", nargs="+", default=(), metavar="JSON",
                     help="with --rewrite: add the files of other compare.json runs (same machine), "
                          "replacing files of the same name")
@@ -400,8 +515,7 @@ def main(argv=None):
                       old.get("partial") if not args.merge else None)
         return 0
     os.makedirs(args.out, exist_ok=True)
-    MAX_ELEMENTS = args.max_elements
-    MAX_ELEMENTS_FREEFORM = min(MAX_ELEMENTS_FREEFORM, args.max_elements)
+    limits = {k: getattr(args, k) for k in LIMITS}
     t0 = time.perf_counter()
 
     def log(msg):
@@ -419,22 +533,28 @@ def main(argv=None):
             if not (args.quick or args.skip_shared):
                 todo += [(p, False) for p in shared_files()]
         machine = ev_mod.machine_info()
+        machine["load_average_start"] = os.getloadavg()
+        machine["limits"] = limits
         files = []
         for path, is_sample in todo:
             work = os.path.join(tmp, "work_%d" % len(files))
             try:
-                files.append(bench_file(path, work, is_sample, args.quick, log))
+                files.append(bench_file(path, work, is_sample, args.quick, log, limits))
             except Exception as exc:  # an unreadable file is reported, the run goes on
                 log("  FAILED: %s: %s" % (type(exc).__name__, exc))
                 files.append({"file": os.path.basename(path), "path": path, "sample": is_sample,
                               "rows": [], "error": "%s: %s" % (type(exc).__name__, exc)})
+            machine["load_average_end"] = os.getloadavg()
+            # tables after every file, so a run cut short keeps what it measured; the
+            # plots (seconds of matplotlib each) once at the end
+            last = len(files) == len(todo)
             write_outputs(args.out, files, machine, time.perf_counter() - t0, source,
-                          partial=None if len(files) == len(todo) else
-                          "%d of %d files finished" % (len(files), len(todo)))
+                          partial=None if last else "%d of %d files finished" % (len(files), len(todo)),
+                          with_plots=last)
     return 0
 
 
-def write_outputs(out, files, machine, seconds, source, partial):
+def write_outputs(out, files, machine, seconds, source, partial, with_plots=True):
     summary = summarise([f for f in files if f["rows"]])
     tg = targets(summary)
     doc = {"machine": machine, "seconds": seconds, "sample_source": source, "partial": partial,
@@ -448,7 +568,8 @@ def write_outputs(out, files, machine, seconds, source, partial):
         for f in files:
             if "error" in f:
                 fh.write("\n%s: not benchmarked: %s\n" % (f["file"], f["error"]))
-    plots([f for f in files if f["rows"]], out)
+    if with_plots:
+        plots([f for f in files if f["rows"]], out)
 
 
 if __name__ == "__main__":

@@ -25,6 +25,15 @@ normal measures and counted.  Normal jump: for every mesh edge shared by exactly
 elements, the angle between the two elements' normals at GRID + 1 points along the edge, excluding
 edges that lie on a CAD crease (exact normals of the two faces more than CREASE_DEG apart
 at the edge middle): what a contact algorithm feels sliding across the edge.
+
+Free-form faces (B-spline, Bezier) are projected with the pipeline's numpy Gauss-Newton
+projection (NagataWB.verify.FaceReference, about 1 us per point) and sampled on the same
+GRID as every other face; other free-form surfaces go point by point through FreeCAD on
+FREEFORM_GRID.  Where the part has a cone face that ends in its apex, the maximum normal
+error and jump are also given away from the apex (samples farther than APEX_ZONE x the
+part's diagonal from it), and for both maxima where they occur (face, point, distance
+from the nearest apex): the exact normal turns through every direction around an apex,
+so a mesh whose elements there span a wide angle shows a large normal error next to it.
 """
 import math
 
@@ -37,6 +46,7 @@ FREEFORM_GRID = 3
 CREASE_DEG = 1.0
 CHUNK = 20000
 DEGENERATE = 1e-8   # facet area below this fraction of its longest edge squared: no normal
+APEX_ZONE = 0.01    # the neighbourhood of a cone apex, in part diagonals
 
 
 class Block:
@@ -180,11 +190,21 @@ class _FreeformFace:
     freeform = True
 
     def __init__(self, face):
+        from NagataWB.verify import FaceReference
         self.face = face
+        self.reference = FaceReference(face)
+        self.vectorised = self.reference.vectorised
+        self.grid = GRID if self.vectorised else FREEFORM_GRID
 
     def distance_normal(self, x):
-        import FreeCAD
         pts = np.asarray(x, dtype=float).reshape(-1, 3)
+        if self.vectorised:
+            _, _, foot, nf, _ = self.reference.foot(pts)
+            # no normal at a foot (a pole with no limit normal): zero, left out and counted
+            nf = np.where(np.isfinite(nf), nf, 0.0)
+            d = np.abs(np.einsum("ij,ij->i", pts - foot, nf))
+            return d.reshape(x.shape[:-1]), nf.reshape(x.shape)
+        import FreeCAD
         d = np.empty(len(pts))
         nf = np.empty((len(pts), 3))
         surf = self.face.Surface
@@ -198,64 +218,112 @@ class _FreeformFace:
         return d.reshape(x.shape[:-1]), nf.reshape(x.shape)
 
 
+def cone_apexes(shape, faces):
+    """Apex points (A, 3) of the recognised cone faces whose boundary reaches the apex."""
+    size = shape.BoundBox.DiagonalLength
+    out = []
+    for i, ref in faces.items():
+        if ref.freeform or ref.surface.kind != "cone" or math.tan(ref.surface.semi_angle) == 0:
+            continue
+        c = ref.surface
+        apex = c.center - c.radius / math.tan(c.semi_angle) * c.axis
+        corners = np.array([tuple(v.Point) for v in shape.Faces[i - 1].Vertexes])
+        if len(corners) and np.min(np.linalg.norm(corners - apex, axis=1)) <= 1e-6 * size:
+            if not any(np.linalg.norm(apex - a) <= 1e-6 * size for a in out):
+                out.append(apex)
+    return np.array(out).reshape(-1, 3)
+
+
 class Evaluator:
     def __init__(self, shape):
         from NagataWB.recognize import recognize
         self.shape = shape
+        self.size = shape.BoundBox.DiagonalLength
         self.faces = {}
         for i, face in enumerate(shape.Faces, start=1):
             info = recognize(face)
-            self.faces[i] = (_CanonicalFace(info.surface, shape.BoundBox.DiagonalLength)
+            self.faces[i] = (_CanonicalFace(info.surface, self.size)
                              if info.surface is not None else _FreeformFace(face))
         self.kinds = {i: ("freeform" if f.freeform else f.surface.kind) for i, f in self.faces.items()}
+        self.apexes = cone_apexes(shape, self.faces)
 
-    def _face_samples(self, block, face_id):
+    def _apex_distance(self, x):
+        """Distance (...) of points x (..., 3) from the nearest apex; inf without apexes."""
+        if not len(self.apexes):
+            return np.full(x.shape[:-1], np.inf)
+        return np.min(np.linalg.norm(x[..., None, :] - self.apexes, axis=-1), axis=-1)
+
+    def _face_samples(self, block, face_id, acc):
         ref = self.faces[face_id]
-        n = FREEFORM_GRID if ref.freeform else GRID
+        n = ref.grid if ref.freeform else GRID
         s, t = sample_grid(block.is_tri, n)
-        d_max = n_max = 0.0
-        d_sum = 0.0
-        count = 0
+        zone = APEX_ZONE * self.size
         for lo in range(0, len(block), CHUNK):
             sub = block.subset(np.arange(lo, min(lo + CHUNK, len(block))))
             x, nm = evaluate(sub, s, t)
             d, ne = ref.distance_normal(x)
             ang = _angle_unoriented(nm, ne)
             singular = np.isnan(ang)
-            self.singular_samples += int(singular.sum())
-            d_max = max(d_max, float(np.nanmax(d)))
-            if not singular.all():
-                n_max = max(n_max, float(np.nanmax(ang)))
-            d_sum += float(np.nansum(d))
-            count += d.size
-        return d_max, n_max, d_sum, count
+            acc["singular"] += int(singular.sum())
+            acc["d_max"] = max(acc["d_max"], float(np.nanmax(d)))
+            acc["d_sum"] += float(np.nansum(d))
+            acc["count"] += d.size
+            if singular.all():
+                continue
+            a = np.nan_to_num(ang, nan=-1.0)
+            k = np.unravel_index(int(np.argmax(a)), a.shape)
+            if a[k] > acc["n_max"]:
+                acc["n_max"] = float(a[k])
+                acc["n_at"] = (face_id, x[k])
+            far = self._apex_distance(x) > zone
+            if far.any():
+                acc["n_off"] = max(acc["n_off"], float(a[far].max()))
 
     def evaluate(self, mesh):
         """{elements, samples, max_distance, mean_distance, max_normal_deg, max_jump_deg,
-        jump_edges, crease_edges, per_face: {face: {max_distance, max_normal_deg}}}."""
+        jump_edges, crease_edges, singular_samples, max_normal_at, max_jump_at,
+        per_face: {face: {max_distance, max_normal_deg}}}; with cone apexes on the part
+        also max_normal_deg_off_apex and max_jump_deg_off_apex."""
         per_face = {}
-        self.singular_samples = 0
-        d_max = n_max = d_sum = 0.0
-        count = 0
+        total = {"d_max": 0.0, "n_max": 0.0, "n_off": 0.0, "d_sum": 0.0, "count": 0,
+                 "singular": 0, "n_at": None}
         for b in mesh.blocks:
             for f in np.unique(b.face):
                 sel = np.flatnonzero(b.face == f)
-                dm, nm, ds, c = self._face_samples(b.subset(sel), int(f))
+                acc = {"d_max": 0.0, "n_max": 0.0, "n_off": 0.0, "d_sum": 0.0, "count": 0,
+                       "singular": 0, "n_at": None}
+                self._face_samples(b.subset(sel), int(f), acc)
                 rec = per_face.setdefault(int(f), {"max_distance": 0.0, "max_normal_deg": 0.0})
-                rec["max_distance"] = max(rec["max_distance"], dm)
-                rec["max_normal_deg"] = max(rec["max_normal_deg"], nm)
-                d_max, n_max = max(d_max, dm), max(n_max, nm)
-                d_sum += ds
-                count += c
-        jump, n_edges, n_crease = self._jumps(mesh)
-        return {"elements": mesh.element_count(), "samples": count, "max_distance": d_max,
-                "mean_distance": d_sum / count if count else float("nan"),
-                "max_normal_deg": n_max, "max_jump_deg": jump, "jump_edges": n_edges,
-                "crease_edges": n_crease, "singular_samples": self.singular_samples,
-                "per_face": per_face}
+                rec["max_distance"] = max(rec["max_distance"], acc["d_max"])
+                rec["max_normal_deg"] = max(rec["max_normal_deg"], acc["n_max"])
+                for k in ("d_max", "n_off"):
+                    total[k] = max(total[k], acc[k])
+                if acc["n_at"] is not None and (total["n_at"] is None or acc["n_max"] > total["n_max"]):
+                    total["n_max"], total["n_at"] = acc["n_max"], acc["n_at"]
+                for k in ("d_sum", "count", "singular"):
+                    total[k] += acc[k]
+        jump, n_edges, n_crease, jump_at, jump_off = self._jumps(mesh)
+        out = {"elements": mesh.element_count(), "samples": total["count"],
+               "max_distance": total["d_max"],
+               "mean_distance": total["d_sum"] / total["count"] if total["count"] else float("nan"),
+               "max_normal_deg": total["n_max"], "max_jump_deg": jump, "jump_edges": n_edges,
+               "crease_edges": n_crease, "singular_samples": total["singular"],
+               "max_normal_at": self._where(*total["n_at"]) if total["n_at"] is not None else None,
+               "max_jump_at": self._where(*jump_at) if jump_at is not None else None,
+               "per_face": per_face}
+        if len(self.apexes):
+            out["max_normal_deg_off_apex"] = total["n_off"]
+            out["max_jump_deg_off_apex"] = jump_off
+        return out
+
+    def _where(self, face, point):
+        d = float(self._apex_distance(np.asarray(point, dtype=float)))
+        return {"face": int(face), "point": [float(c) for c in point],
+                "apex_distance": d if math.isfinite(d) else None}
 
     def _jumps(self, mesh):
-        """Largest normal jump over interior edges off CAD creases."""
+        """Largest normal jump over interior edges off CAD creases: (jump, edges, crease
+        edges, (face, point) of the largest jump or None, largest jump away from apexes)."""
         n = GRID
         keys, owners, sides, flips = [], [], [], []
         for bi, b in enumerate(mesh.blocks):
@@ -268,7 +336,7 @@ class Evaluator:
             sides.append(np.tile(np.arange(k), len(b)))
             flips.append((a > c).ravel())
         if not keys:
-            return 0.0, 0, 0
+            return 0.0, 0, 0, None, 0.0
         keys = np.vstack(keys)
         owners, sides, flips = np.vstack(owners), np.concatenate(sides), np.concatenate(flips)
         order = np.lexsort((keys[:, 1], keys[:, 0]))
@@ -280,9 +348,10 @@ class Evaluator:
         pair_start = start[counts == 2]
         first, second = order[pair_start], order[pair_start + 1]
         if len(first) == 0:
-            return 0.0, 0, 0
+            return 0.0, 0, 0, None, 0.0
         normals = []
         points = []
+        line = np.empty((len(first), n + 1, 3))   # the edge points, seen from the first side
         for idx in (first, second):
             nrm = np.empty((len(idx), n + 1, 3))
             pts = np.empty((len(idx), 3))
@@ -302,6 +371,8 @@ class Evaluator:
                     x, nm = evaluate(sub, s[lo:lo + CHUNK], t[lo:lo + CHUNK])
                     nrm[part] = nm
                     pts[part] = x[:, n // 2]
+                    if idx is first:
+                        line[part] = x
             normals.append(nrm)
             points.append(pts)
         face1 = self._face_of(mesh, owners[first])
@@ -320,8 +391,16 @@ class Evaluator:
                     exact[side, m] = nf
             cosang = np.clip(np.sum(_unit(exact[0]) * _unit(exact[1]), axis=-1), -1.0, 1.0)
             smooth[across] = np.degrees(np.arccos(cosang)) <= CREASE_DEG
-        kept = jump[smooth]
-        return (float(kept.max()) if len(kept) else 0.0), int(smooth.sum()), int((~smooth).sum())
+        kept = np.flatnonzero(smooth)
+        if not len(kept):
+            return 0.0, int(smooth.sum()), int((~smooth).sum()), None, 0.0
+        a = np.nan_to_num(ang[kept], nan=-1.0)
+        e, k = np.unravel_index(int(np.argmax(a)), a.shape)
+        at = (int(face1[kept[e]]), line[kept[e], k]) if a[e, k] >= 0 else None
+        far = self._apex_distance(line[kept]) > APEX_ZONE * self.size
+        off = float(a[far].max()) if far.any() else 0.0
+        return (float(jump[kept].max()), int(smooth.sum()), int((~smooth).sum()), at,
+                max(off, 0.0))
 
     @staticmethod
     def _face_of(mesh, owner_rows):

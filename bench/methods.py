@@ -7,7 +7,8 @@ METHOD   nagata  (this project: NagataWB.pipeline.convert; params: Options field
          facets  (OpenCASCADE via FreeCAD: MeshPart.meshFromShape; params:
                   linear_deflection, angular_deflection in radians)
          gmsh    (second order, mid-edge nodes on the CAD surface; params: size,
-                  quads (bool: recombined QUAD9, else TRI6))
+                  quads (bool: recombined QUAD9, else TRI6), optional
+                  min_circle_points, min_curve_points (GMSH_COARSEST by default))
 
 The timed part is the whole conversion, file reading included.  The child writes
 OUT_DIR/mesh.npz (or model.json for nagata) and OUT_DIR/run.json with the time, the peak
@@ -23,8 +24,16 @@ import subprocess
 import sys
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from _paths import ROOT
+
 PYTHON = "/usr/bin/python3"
+# gmsh's own lower bounds on a mesh, lowered so that Mesh.MeshSizeMax alone sets the
+# coarsest mesh and a sweep can start coarser than the project's model: the points a
+# STEP/IGES import creates carry mesh sizes of their own (Mesh.MeshSizeFromPoints 0
+# ignores them), and Mesh.MinimumCirclePoints / MinimumCurvePoints (defaults 7 and 3)
+# would keep at least two elements on every quarter circle.  Mesh.MeshSizeFromCurvature
+# stays 0 (gmsh's default: it aborts on gmsh_Kurbelwelle.stp, FREECAD-NOTES.md).
+GMSH_COARSEST = {"min_circle_points": 3, "min_curve_points": 2}
 
 
 def _peak_kb():
@@ -108,6 +117,11 @@ def _gmsh(path, params, out_dir):
     gmsh.model.occ.synchronize()
     gmsh.option.setNumber("Mesh.MeshSizeMax", size)
     gmsh.option.setNumber("Mesh.MeshSizeMin", 0.0)
+    gmsh.option.setNumber("Mesh.MeshSizeFromPoints", 0)
+    gmsh.option.setNumber("Mesh.MinimumCirclePoints",
+                          int(params.get("min_circle_points", GMSH_COARSEST["min_circle_points"])))
+    gmsh.option.setNumber("Mesh.MinimumCurvePoints",
+                          int(params.get("min_curve_points", GMSH_COARSEST["min_curve_points"])))
     gmsh.option.setNumber("Mesh.Algorithm", 6)
     if quads:
         gmsh.option.setNumber("Mesh.RecombineAll", 1)
@@ -206,8 +220,4 @@ def run(method, path, params, out_dir, timeout=900):
 
 
 if __name__ == "__main__":
-    sys.path.insert(0, ROOT)
-    for lib in ("/usr/lib/freecad-python3/lib", "/usr/lib/freecad/lib"):
-        if os.path.isdir(lib) and lib not in sys.path:
-            sys.path.append(lib)
     child_main(sys.argv[1:])

@@ -12,7 +12,7 @@ import json
 import os
 import sys
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+from _paths import ROOT
 
 
 def _load(out, name):
@@ -32,14 +32,23 @@ def _yes(ok):
     return "**met**" if ok else "**not met**"
 
 
+LIMITS = {"nodes": ("node_ratio", 0.6), "normal": ("normal_ratio", 1 / 3.0),
+          "jump": ("jump_ratio", 1 / 3.0), "time": ("time_ratio", 2.0)}
+
+
 def target_lines(doc):
-    L = ["Ratios are Nagata / gmsh at equal maximum distance error; \"coarsest\" marks a gmsh "
-         "sweep whose coarsest mesh was already below the project's error (gmsh cannot be made "
-         "coarser there, so it is compared at a smaller error than the project's).", "",
+    L = ["Ratios are Nagata / other method at equal maximum distance error (interpolated "
+         "log-log between the two runs that bracket the project's error); \"coarsest\" marks "
+         "a gmsh sweep whose coarsest mesh was already below the project's error (compared at "
+         "a smaller error than the project's). Where a sweep ended (element cap or time "
+         "budget) before reaching the project's error, its finest run bounds the ratio "
+         "(\">=\" / \"<=\": the method would need more elements, nodes and time than that run); "
+         "a bound on the wrong side of the target, and the normal and jump ratios of such a "
+         "sweep, are \"undetermined\".", "",
          "| sample tool | Nagata elements / nodes | flat facets: elements at equal error (ratio, target >= 10) | "
          "gmsh meshes compared (elements) | nodes ratio (target <= 0.6) | max normal error ratio (<= 1/3) | "
          "max jump ratio (<= 1/3) | time ratio (<= 2) |", "|---|---|---|---|---|---|---|---|"]
-    tally = {k: [0, 0] for k in ("facets", "nodes", "normal", "jump", "time")}
+    tally = {k: [0, 0, 0] for k in ("facets", "nodes", "normal", "jump", "time")}  # met, total, undetermined
     summary = {s["file"]: s for s in doc["summary"]}
     for t in doc["targets"]:
         s = summary[t["file"]]
@@ -49,31 +58,51 @@ def target_lines(doc):
                      % (t["file"], n["elements"], n["nodes"]))
             continue
         cells = ["%s" % t["file"], "%d / %d" % (n["elements"], n["nodes"])]
+        tally["facets"][1] += 1
         if "facets_element_ratio" in t:
             ok = t["facets_element_ratio"] >= 10
             tally["facets"][0] += ok
-            tally["facets"][1] += 1
             cells.append("%.0f (%.1fx) %s" % (s["facets"]["interpolated"]["elements"], t["facets_element_ratio"], _yes(ok)))
+        elif "facets_element_ratio_at_least" in t:
+            v, fin = t["facets_element_ratio_at_least"], t["facets_finest"]
+            ok = v >= 10
+            tally["facets"][0] += ok
+            tally["facets"][2] += not ok
+            cells.append("more than %d (>= %.0fx; finest run %s) %s" % (
+                fin["elements"], v, "%.3g" % fin["max_distance"], _yes(True) if ok else "**undetermined**"))
         else:
-            cells.append("not reached (best %s)" % s["facets"]["best"])
+            tally["facets"][2] += 1
+            cells.append("no run")
         per = {"nodes": [], "normal": [], "jump": [], "time": []}
         meshes = []
         for m in ("gmsh_tri6", "gmsh_quad9"):
             g = t.get(m)
+            name = m[5:].upper()
             if g is None:
                 for k in per:
-                    per[k].append("%s: not reached" % m[5:])
+                    tally[k][1] += 1
+                    tally[k][2] += 1
+                    per[k].append("%s: no run" % name)
                 continue
-            limits = {"nodes": ("node_ratio", 0.6), "normal": ("normal_ratio", 1 / 3.0),
-                      "jump": ("jump_ratio", 1 / 3.0), "time": ("time_ratio", 2.0)}
-            for k, (key, lim) in limits.items():
+            if not g.get("reached", True):
+                meshes.append("%s not reached: finest %d (%.3g)" % (name, g["elements"], g["max_distance"]))
+                for k in per:
+                    tally[k][1] += 1
+                    v = g.get(LIMITS[k][0] + "_at_most")
+                    ok = v is not None and v <= LIMITS[k][1]
+                    tally[k][0] += ok
+                    tally[k][2] += not ok
+                    per[k].append("%s %s %s" % (name, "-" if v is None else "<= %.2f" % v,
+                                                "met" if ok else "undetermined"))
+                continue
+            for k, (key, lim) in LIMITS.items():
                 v = g[key]
                 ok = v is not None and v <= lim
                 tally[k][0] += ok
                 tally[k][1] += 1
-                per[k].append("%s %s %s" % (m[5:].upper(), "-" if v is None else "%.2f" % v,
+                per[k].append("%s %s %s" % (name, "-" if v is None else "%.2f" % v,
                                             "met" if ok else "NOT met"))
-            meshes.append("%s %d%s" % (m[5:].upper(), g["elements"], "" if g.get("bracketed", True)
+            meshes.append("%s %d%s" % (name, g["elements"], "" if g.get("bracketed", True)
                                        else " (coarsest, %.2gx the error)" % g["error_ratio"]))
         cells.append("; ".join(meshes))
         cells += ["; ".join(per[k]) for k in ("nodes", "normal", "jump", "time")]
@@ -87,9 +116,9 @@ def target_lines(doc):
     L.append("Tally over the sample tools (each gmsh comparison counts TRI6 and QUAD9 separately):")
     L.append("")
     for k, text in names.items():
-        met, total = tally[k]
+        met, total, unknown = tally[k]
         L.append("- %s: met in %d of %d comparisons%s" % (
-            text, met, total, "" if total else " (no comparison reached the error)"))
+            text, met, total, (" (%d undetermined)" % unknown) if unknown else ""))
     return "\n".join(L) + "\n"
 
 

@@ -19,13 +19,11 @@ import sys
 import tempfile
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+import numpy as np
 
-import numpy as np  # noqa: E402
+from _paths import ROOT
 
-import methods  # noqa: E402
+import methods
 
 DEFAULT_FILE = os.path.join(ROOT, "resources", "samples", "crosscup_punch.step")
 

@@ -24,14 +24,9 @@ import os
 import sys
 import time
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-sys.path.insert(0, ROOT)
-sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-for _lib in ("/usr/lib/freecad-python3/lib", "/usr/lib/freecad/lib"):
-    if os.path.isdir(_lib) and _lib not in sys.path:
-        sys.path.append(_lib)
+import numpy as np
 
-import numpy as np  # noqa: E402
+from _paths import ROOT
 
 SAMPLES = os.path.join(ROOT, "resources", "samples")
 TABLE4 = {  # mesh: (e_r R1, R2, R3 [mm], e_n R1, R2, R3 [deg])
