@@ -20,7 +20,7 @@ import numpy as np
 
 from core.model import ContactModel
 from core.nagata import QUAD_EDGES, TRI_EDGES, normal_edge_c, tangent_edge_c
-from core.surfaces import Cone, angle_deg
+from core.surfaces import Cone, Plane, angle_deg
 
 
 def _unit(v):
@@ -109,9 +109,17 @@ class Assembly:
         na, nb = self.faces[face_a]["normals"][ra], self.faces[face_b]["normals"][rb]
         worst = float(angle_deg(na, nb).max(initial=0.0))
         if worst < smooth_deg:
-            mean = _unit(na + nb)
-            self.faces[face_a]["normals"][ra] = mean
-            self.faces[face_b]["normals"][rb] = mean
+            # a plane keeps its own normal: its interior edges are straight only if all its
+            # normals are identical, and a Nagata curve between normals a mere 1e-7 rad
+            # apart can bulge by its own length (a file's tangent fillet is rarely exact)
+            if isinstance(self.faces[face_a]["surface"], Plane):
+                shared = na
+            elif isinstance(self.faces[face_b]["surface"], Plane):
+                shared = nb
+            else:
+                shared = _unit(na + nb)
+            self.faces[face_a]["normals"][ra] = shared
+            self.faces[face_b]["normals"][rb] = shared
         return worst
 
     def set_sharp_edge(self, a, b, ta, tb):

@@ -113,6 +113,82 @@ def _edge_index(shape):
     return index_of
 
 
+# corners narrower than this count as cusps (see cusp_pairs)
+CUSP_DEG = 20.0
+# spacings of a cusp's two edges may differ by this factor at most
+CUSP_SPACING_RATIO = 1.1
+
+
+def cusp_corners(shape, max_angle_deg=CUSP_DEG):
+    """[(face, edge a, edge b, corner point)] (1-based FaceN, EdgeN) of the face corners
+    where two boundary edges leave at an angle below max_angle_deg, e.g. where a chamfer
+    cone meets a hexagon's side tangentially.  An element there has two nearly parallel
+    sides, see cusp_pairs and pipeline's collapsed cusp elements."""
+    index_of = _edge_index(shape)
+    out = []
+    for fi, face in enumerate(shape.Faces, start=1):
+        for wire in face.Wires:
+            edges = [e for e in wire.OrderedEdges if not e.Degenerated]
+            if len(edges) < 2:
+                continue
+            for a, b in zip(edges, edges[1:] + edges[:1]):
+                corner = _shared_vertex(a, b)
+                if corner is None:
+                    continue
+                ta, tb = _tangent_away(a, corner), _tangent_away(b, corner)
+                if ta is None or tb is None:
+                    continue
+                if float(np.dot(ta, tb)) > math.cos(math.radians(max_angle_deg)):
+                    ia, ib = index_of(a), index_of(b)
+                    if ia != ib:
+                        out.append((fi, ia, ib, corner))
+    return out
+
+
+def cusp_pairs(shape, max_angle_deg=CUSP_DEG):
+    """[(edge a, edge b)] meeting at a cusp corner (see cusp_corners).  The element in
+    such a corner takes its normal's sign from (spacing x geodesic curvature) of one side
+    against the other, so both sides need about the same spacing or the patch turns over."""
+    return sorted({(min(a, b), max(a, b)) for _, a, b, _ in cusp_corners(shape, max_angle_deg)})
+
+
+def _shared_vertex(a, b):
+    for va in a.Vertexes:
+        for vb in b.Vertexes:
+            if va.isSame(vb):
+                return np.array(tuple(va.Point))
+    return None
+
+
+def _tangent_away(edge, point):
+    """Unit tangent of `edge` at its end at `point`, pointing into the edge."""
+    t0, t1 = edge.FirstParameter, edge.LastParameter
+    p0, p1 = np.array(tuple(edge.valueAt(t0))), np.array(tuple(edge.valueAt(t1)))
+    at_start = np.linalg.norm(p0 - point) <= np.linalg.norm(p1 - point)
+    # a little inside the edge: the end itself may be singular
+    t = t0 + 1e-6 * (t1 - t0) if at_start else t1 - 1e-6 * (t1 - t0)
+    try:
+        d = np.array(tuple(edge.tangentAt(t)))
+    except Exception:   # OCC: no tangent defined there
+        return None
+    norm = np.linalg.norm(d)
+    if not norm > 0:
+        return None
+    return d / norm if at_start else -d / norm
+
+
+def match_cusp_spacing(lengths, counts, pairs, ratio=CUSP_SPACING_RATIO):
+    """{edge: raised minimum} so that the two edges of every cusp pair have spacings
+    (length / count) within `ratio` of each other; the coarser one is refined."""
+    raised = {}
+    for a, b in pairs:
+        ha, hb = lengths[a] / counts[a], lengths[b] / counts[b]
+        coarse, fine = (a, hb) if ha > hb else (b, ha)
+        if max(ha, hb) > ratio * min(ha, hb):
+            raised[coarse] = max(raised.get(coarse, 1), int(math.ceil(lengths[coarse] / fine - 1e-9)))
+    return raised
+
+
 def _closed(surface, face):
     """(u closed, v closed): the face spans a whole period in that parameter."""
     u0, u1, v0, v1 = face.ParameterRange
@@ -589,11 +665,20 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             requested[e] = max(requested.get(e, 1), n)
     face_requests = {i: tuple(p["counts"]) for i, p in face_plans.items() if p.get("counts")}
     on_faces = {e for f in topo for e in f["edges"]}
-    try:
-        counts = meshplan.plan_edge_counts(
-            topo, {e: n for e, n in requested.items() if e in on_faces}, face_requests)
-    except meshplan.PlanError as exc:
-        raise InputError("%s: %s" % (name, exc)) from None
+    cusps = cusp_pairs(shape)
+    lengths = {i: e.Length for i, e in enumerate(shape.Edges, start=1)}
+    # counts only grow, so matching the cusps' spacings settles in a few rounds
+    for _ in range(12):
+        try:
+            counts = meshplan.plan_edge_counts(
+                topo, {e: n for e, n in requested.items() if e in on_faces}, face_requests)
+        except meshplan.PlanError as exc:
+            raise InputError("%s: %s" % (name, exc)) from None
+        raised = {e: n for e, n in match_cusp_spacing(lengths, counts, cusps).items()
+                  if n > requested.get(e, 1)}
+        if not raised:
+            break
+        requested.update(raised)
     for e in range(1, len(shape.Edges) + 1):     # free edges (in no face) keep their own
         counts.setdefault(e, requested.get(e, 1))
 

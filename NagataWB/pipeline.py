@@ -193,6 +193,9 @@ class _Plan:
         self.smooth_deg = 0.5 if options.normal_deg is None else min(0.5, 0.5 * options.normal_deg)
         self.sharp_requests = self._sharp_edge_requests()
         from . import mesher
+        self.cusps = {}          # face -> corner points where its boundary edges are tangent
+        for fi, _, _, point in mesher.cusp_corners(shape):
+            self.cusps.setdefault(fi, []).append(point)
         everything = {fi: {"structured": True} for fi in range(1, len(shape.Faces) + 1)}
         self.unstructured = {f["index"] for f in mesher.face_topology(shape, everything) if not f["structured"]}
         self.fallbacks = set()   # structured faces re-meshed unstructured after folding
@@ -305,7 +308,7 @@ class _Plan:
 
     # ------------------------------------------------------------ patches
     def assemble(self, mesh, assemble):
-        nodes = np.asarray(mesh.nodes, float)
+        nodes = self._nodes_on_faces(mesh)
         extra_nodes = []
         asm_faces = []
         for fi, info in enumerate(self.infos, start=1):
@@ -331,6 +334,13 @@ class _Plan:
                 quad = quad[:0]
                 ids = np.concatenate([ids, cid])
                 uv = np.concatenate([uv, centre_uv])
+            if fi in self.cusps:
+                at_cusp = np.zeros(len(nodes) + sum(len(e) for e in extra_nodes), bool)
+                corner_nodes = nodes[ids[ids < len(nodes)]]
+                for point in self.cusps[fi]:
+                    near = np.linalg.norm(corner_nodes - point, axis=1) <= 1e-7 * self.size
+                    at_cusp[ids[ids < len(nodes)][near]] = True
+                tri, quad = _collapse_corners(tri, quad, at_cusp)
             asm_faces.append((fi, info, face, ids, uv, tri, quad))
         if extra_nodes:
             nodes = np.concatenate([nodes] + extra_nodes)
@@ -340,6 +350,35 @@ class _Plan:
             asm.add_face(fi, ids, normals, tri, quad, info.surface)
         self._join_edges(asm, mesh)
         return asm.build(source=self.name, tolerance=self.options.tolerance_dict(), flip=self.options.flip)
+
+    def _nodes_on_faces(self, mesh):
+        """Mesh nodes, those on CAD edges moved onto all their faces' exact surfaces.
+
+        The mesher puts edge nodes on the CAD edge curve, which a file may store up to
+        its edge tolerance off the faces (4e-3 mm in gmsh_t20_data.step); a node off its
+        surface tilts every patch around it, and refining only makes that worse.  Moved
+        are nodes whose faces are all analytic, by at most a few edge tolerances."""
+        from core.surfaces import nearest_common_point
+        nodes = np.array(mesh.nodes, float)
+        faces_of, tolerance = {}, {}
+        for ei, ids in mesh.edges.items():
+            faces = self.edge_faces.get(ei, ())
+            tol = self.shape.Edges[ei - 1].Tolerance
+            for i in ids:
+                faces_of.setdefault(int(i), set()).update(faces)
+                tolerance[int(i)] = max(tolerance.get(int(i), 0.0), tol)
+        groups = {}
+        for i, faces in faces_of.items():
+            if faces and all(self.infos[f - 1].surface is not None for f in faces):
+                groups.setdefault(tuple(sorted(faces)), []).append(i)
+        for faces, ids in groups.items():
+            ids = np.array(ids)
+            moved = nearest_common_point(nodes[ids], [self.infos[f - 1].surface for f in faces])
+            step = np.linalg.norm(moved - nodes[ids], axis=1)
+            limit = 10.0 * np.array([tolerance[i] for i in ids]) + 1e-9 * self.size
+            ok = np.isfinite(step) & (step <= limit)
+            nodes[ids[ok]] = moved[ok]
+        return nodes
 
     def _quad_centres(self, face, info, nodes, quad, quad_uv):
         """Centre nodes of quads on the exact face (for the 4-triangle split); quad_uv is
@@ -368,6 +407,19 @@ class _Plan:
             self.sharp_edges.append(ei)
             edge = self.shape.Edges[ei - 1]
             tangents = _edge_tangents(edge, asm.nodes[np.asarray(ids)])
+            surfaces = [self.infos[f - 1].surface for f in faces]
+            if len(faces) == 2 and all(s is not None for s in surfaces):
+                # the line where both exact surfaces meet: a file's edge curve may stand off
+                # them by its tolerance and lean by as much, which no refinement removes
+                pts = asm.nodes[np.asarray(ids)]
+                line = np.cross(surfaces[0].normal(pts), surfaces[1].normal(pts))
+                norm = np.linalg.norm(line, axis=1)
+                crossing = norm > math.sin(math.radians(2.0))
+                line = line / np.where(crossing, norm, 1.0)[:, None]
+                line *= np.where(np.einsum("ij,ij->i", line, tangents) < 0, -1.0, 1.0)[:, None]
+                # only a correction: not where the normals are undefined (a cone apex)
+                crossing &= np.einsum("ij,ij->i", line, tangents) > math.cos(math.radians(5.0))
+                tangents = np.where(crossing[:, None], line, tangents)
             for k in range(len(ids) - 1):
                 asm.set_sharp_edge(ids[k], ids[k + 1], tangents[k], tangents[k + 1])
 
@@ -457,6 +509,34 @@ def _apex_quads(cone, nodes, tri, quad, quad_uv, tri_uv, size):
     new_quads = np.stack([p, b, c, p], axis=1)
     new_uv = np.stack([puv, buv, cuv, puv], axis=1)
     return tri[~sel], np.concatenate([quad, new_quads]), np.concatenate([quad_uv, new_uv])
+
+
+def _collapse_corners(tri, quad, at_corner):
+    """Elements with a corner P at a cusp (at_corner[P]) become collapsed quads [P, B, C, P].
+
+    At a cusp both of the element's sides leave P along one tangent, so a patch with a
+    corner there has no defined normal near P (x_u and x_v are parallel); the collapsed
+    quad takes its normal along P from the secant across the face instead.  A quad
+    [P, B, C, D] is split along B-D first: triangle [B, C, D] and collapsed [P, B, D, P]."""
+    tri_hit = at_corner[tri].any(axis=1) if len(tri) else np.zeros(0, bool)
+    quad_hit = at_corner[quad].any(axis=1) if len(quad) else np.zeros(0, bool)
+    if not tri_hit.any() and not quad_hit.any():
+        return tri, quad
+    new_tri, new_quad = [tri[~tri_hit]], [quad[~quad_hit]]
+    for t in tri[tri_hit]:
+        k = int(np.argmax(at_corner[t]))
+        p, b, c = t[k], t[(k + 1) % 3], t[(k + 2) % 3]
+        new_quad.append(np.array([[p, b, c, p]]))
+    for q in quad[quad_hit]:
+        if q[0] == q[3] or q[1] == q[2]:
+            new_quad.append(q[None])      # already collapsed (a cone apex)
+            continue
+        k = int(np.argmax(at_corner[q]))
+        p, b, c, d = (q[(k + j) % 4] for j in range(4))
+        new_tri.append(np.array([[b, c, d]]))
+        new_quad.append(np.array([[p, b, d, p]]))
+    return (np.concatenate(new_tri).astype(np.int64).reshape(-1, 3),
+            np.concatenate(new_quad).astype(np.int64).reshape(-1, 4))
 
 
 def _face_patch_key(model, face):

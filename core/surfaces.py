@@ -322,3 +322,20 @@ class Torus(_Axial):
 
 
 SURFACE_KINDS = {cls.kind: cls for cls in (Plane, Cylinder, Cone, Sphere, Torus)}
+
+
+def nearest_common_point(x, surfaces, iterations=4, rcond=0.02):
+    """Points nearest to x (N, 3) that lie on every surface of `surfaces`, by repeated
+    minimum-norm steps onto their tangent planes (a Gauss-Newton on the constraints
+    signed_distance = 0).  Constraints whose normals are within about rcond radians of
+    each other (faces meeting tangentially) are merged by the pseudo-inverse, so the
+    point lands midway instead of running along the contact line."""
+    x = np.array(x, dtype=float, copy=True)
+    if not len(surfaces) or not len(x):
+        return x
+    for _ in range(iterations):
+        normals = np.stack([s.normal(x) for s in surfaces], axis=1)             # (N, k, 3)
+        residual = -np.stack([s.signed_distance(x) for s in surfaces], axis=1)  # (N, k)
+        step = np.einsum("nij,nj->ni", np.linalg.pinv(normals, rcond=rcond), residual)
+        x += step
+    return x

@@ -528,3 +528,22 @@ def test_free_edges_are_left_alone():
     r = mesher.mesh_shape(shape, all_faces(shape), {free: 4, 1: 3}, input_name="compound")
     check_mesh(shape, r)
     assert free not in r.edges and r.edge_counts[1] == 3
+
+
+def test_cusp_corners_are_found_and_their_spacings_matched():
+    """gmsh_t20_data.step: a hexagonal prism chamfered by a cone; each of the 6 lune faces
+    has two corners where its arc and its side leave tangentially."""
+    from NagataWB import cad
+    shape = cad.prepare_shape(cad.read_shape(os.path.join(SHARED_CAD, "gmsh_t20_data.step")))[0]
+    corners = mesher.cusp_corners(shape)
+    assert len(corners) == 12
+    assert len({fi for fi, _, _, _ in corners}) == 6
+    pairs = mesher.cusp_pairs(shape)
+    assert len(pairs) == 12
+    # a box has none
+    assert mesher.cusp_corners(Part.makeBox(1, 2, 3)) == []
+    # spacing match: the coarser edge of a pair is refined to the finer spacing
+    lengths = {1: 10.0, 2: 20.0, 3: 5.0}
+    raised = mesher.match_cusp_spacing(lengths, {1: 2, 2: 2, 3: 1}, [(1, 2), (1, 3)])
+    assert raised == {2: 4}
+    assert mesher.match_cusp_spacing(lengths, {1: 2, 2: 4, 3: 1}, [(1, 2)]) == {}

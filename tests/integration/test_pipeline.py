@@ -117,10 +117,12 @@ def test_shared_cad_files(name):
 
 
 def test_cusped_faces_are_reported_not_hidden():
-    """gmsh_t20_data.step has lune-shaped cone faces whose corners are cusps (both
-    boundary edges leave in one direction) and sphere faces whose CAD edges stand off
-    the surface by their own tolerance: those faces miss the defaults and must be
-    reported as failing (exit code 1), every other face must pass."""
+    """gmsh_t20_data.step: a hexagonal prism chamfered by a cone.  Its edges stand off the
+    faces by up to 4e-3 mm (their own tolerance); edge nodes are put back on the exact
+    faces, so the sphere and plane faces meet the defaults.  The 6 lune-shaped cone faces
+    have cusp corners (arc and side leave tangentially): the corner patch there has a
+    normal error that refining does not remove, so they must be reported as failing
+    (exit code 1), with no patch turned over and every other face ok."""
     path = os.path.join(SHARED_CAD, "gmsh_t20_data.step")
     result = pipeline.convert(path)
     assert result.exit_code == 1
@@ -130,7 +132,12 @@ def test_cusped_faces_are_reported_not_hidden():
         worst = max(f["measured"]["max_normal_deg"] / DEFAULT.normal_deg,
                     (f["measured"]["max_radial_percent"] or 0.0) / DEFAULT.radial_percent)
         assert (f["status"] == "ok") == (worst <= 1.0)
-    assert {result.report["faces"][i - 1]["type"] for i in failed} <= {"cone", "sphere"}
+    from NagataWB import cad, mesher
+    shape, face_map, _ = cad.prepare_shape(cad.read_shape(path))
+    assert failed == {face_map[fi - 1] for fi, _, _, _ in mesher.cusp_corners(shape)}
+    assert all(result.report["faces"][i - 1]["measured"]["max_normal_deg"] < 5.0 for i in failed)
+    assert result.report["totals"]["orientation_errors"] == 0
+    assert result.report["totals"]["max_gap"] <= 1e-9 * shape.BoundBox.DiagonalLength
 
 
 def test_quarter_fillet_gets_the_seed_minimum():
@@ -160,11 +167,10 @@ def test_step_and_iges_of_one_part_are_recognised_alike(tmp_path):
     ka = sorted(f["type"] for f in a.report["faces"])
     kb = sorted(f["type"] for f in b.report["faces"])
     assert ka == kb
-    assert a.exit_code == 0
-    # (the IGES copy's end disc has one patch turned over after refinement, an open
-    # defect: it must at least be reported, never passed as ok)
-    for f in b.report["faces"]:
-        assert (f["status"] == "ok") == (f["measured"]["max_normal_deg"] <= DEFAULT.normal_deg)
+    # the IGES copy's faces are B-spline approximations whose tangent fillet meets the
+    # end disc only within 1e-7 rad: it must still meet the defaults
+    assert a.exit_code == 0 and b.exit_code == 0, [f for f in b.report["faces"] if f["status"] != "ok"]
+    assert b.report["totals"]["orientation_errors"] == 0
 
 
 def test_flip_turns_every_patch():

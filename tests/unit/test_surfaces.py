@@ -196,3 +196,25 @@ def test_kinds_and_params():
         rebuilt = SURFACE_KINDS[s.kind](**s.params())
         x = np.array([[0.3, 0.2, 0.1]])
         close(rebuilt.signed_distance(x), s.signed_distance(x))
+
+
+def test_nearest_common_point_lands_on_every_surface():
+    from core.surfaces import nearest_common_point
+    sphere = Sphere([0, 0, 0], 10.0)
+    plane = Plane([0, 0, 6.0], [0, 0, 1.0])
+    # points near the circle where the plane cuts the sphere (radius 8 at z = 6), moved off
+    t = np.linspace(0, 2 * np.pi, 9)
+    x = np.stack([8 * np.cos(t), 8 * np.sin(t), 6 + 0 * t], axis=1) + np.array([3e-3, -2e-3, 4e-3])
+    y = nearest_common_point(x, [sphere, plane])
+    close(sphere.signed_distance(y), 0 * t, 1e-12)
+    close(plane.signed_distance(y), 0 * t, 1e-12)
+    assert np.linalg.norm(y - x, axis=1).max() < 1e-2
+    # one surface: the foot point; tangent surfaces (cylinder touching its tangent plane):
+    # the point goes onto both without running along the contact line
+    close(nearest_common_point(x, [sphere]), sphere.foot(x), 1e-12)
+    cyl = Cylinder([0, 0, 0], [0, 0, 1.0], 5.0)
+    touching = Plane([5.0, 0, 0], [1.0, 0, 0])
+    p = np.array([[5.0 + 1e-4, 1e-3, 2.0]])
+    q = nearest_common_point(p, [cyl, touching])
+    assert abs(touching.signed_distance(q)[0]) < 1e-4 and abs(q[0, 2] - 2.0) < 1e-12
+    assert np.linalg.norm(q - p) < 2e-3
