@@ -9,10 +9,12 @@ edge shared by two patches, orientation as the agreement of each patch's own nor
 its corner normals.
 """
 import numpy as np
+from scipy.spatial import cKDTree
 
 from core.errors import measure
 from core.nagata import QUAD_EDGES, TRI_EDGES
 from core.surfaces import angle_deg
+from NagataWB import bspline
 
 # free-form faces are measured through FreeCAD one point at a time: a coarser search
 # (one start per patch) on a finer grid
@@ -23,14 +25,21 @@ class FaceReference:
     """deviation(x, n) against a FreeCAD face, for faces with no analytic form.
 
     Projection by Gauss-Newton on the face's surface from the nearest point of a sample
-    grid over the face's parameter box: OCC's own Surface.parameter() costs about 2 ms
-    per point on a B-spline, this about 30 us, and the points measured are always close
-    to the face (they are on its patches)."""
+    grid over the face's parameter box, clamped to that box.  B-spline and Bezier
+    surfaces (most free-form CAD faces) are evaluated with numpy (NagataWB.bspline): the
+    whole array of points is projected at once, and the radius of curvature is the one
+    at each point's own foot.  Other surfaces (offset, revolved free-form curves, ...) go
+    through FreeCAD one point at a time: OCC's own Surface.parameter() costs about 2 ms
+    per point on a B-spline, that loop about 30 us, the numpy path about 1 us."""
 
     GRID = 40
     ITERATIONS = 8
+    # the numpy path: converged points leave the iteration, so the few slow ones (near a
+    # pole, where the parametrisation degenerates) may take more steps at no real cost
+    VECTOR_ITERATIONS = 30
 
-    def __init__(self, face, flip=False):
+    def __init__(self, face, flip=False, vectorise=True):
+        """vectorise=False forces the FreeCAD path (for comparisons)."""
         import FreeCAD
         self.face = face
         self.surface = face.Surface
@@ -42,11 +51,41 @@ class FaceReference:
         us = np.linspace(u0, u1, self.GRID)
         vs = np.linspace(v0, v1, self.GRID)
         self.grid_uv = np.array([(u, v) for u in us for v in vs])
-        self.grid_xyz = np.array([tuple(self.surface.value(u, v)) for u, v in self.grid_uv])
         self.Vector = FreeCAD.Vector
+        self.nurbs = None
+        if vectorise and bspline.supports(self.surface):
+            try:
+                self.nurbs = bspline.NurbsSurface.from_freecad(self.surface)
+            except bspline.BSplineError:
+                self.nurbs = None       # not read faithfully: FreeCAD answers instead
+        if self.nurbs is not None:
+            x, xu, xv = self.nurbs.evaluate(self.grid_uv[:, 0], self.grid_uv[:, 1], 1)
+            self.grid_xyz = x
+            area = np.linalg.norm(np.cross(xu, xv), axis=1)
+            # typical |S_u x S_v| of the face, the scale of the degenerate-normal test
+            self._area_scale = float(np.median(area))
+            if not self._area_scale > 0:
+                self._area_scale = float(np.max(area, initial=0.0))
+            # no start on a pole or apex row: Gauss-Newton has no metric there
+            regular = area > bspline.DEGENERATE_RTOL * self._area_scale
+            if not regular.any():
+                regular[:] = True
+            self._start_uv = self.grid_uv[regular]
+            # the first Gauss-Newton step of every point needs no evaluation of its own
+            self._start_eval = (x[regular], xu[regular], xv[regular])
+            self._tree = cKDTree(x[regular])
+        else:
+            self.grid_xyz = np.array([tuple(self.surface.value(u, v)) for u, v in self.grid_uv])
+
+    @property
+    def vectorised(self):
+        """True when points are measured with numpy, False when through FreeCAD."""
+        return self.nurbs is not None
 
     def _start(self, pts):
         """Grid (u, v) nearest to each point, in blocks to bound memory."""
+        if self.nurbs is not None:
+            return self._start_uv[self._tree.query(pts)[1]]
         out = np.empty((len(pts), 2))
         for s in range(0, len(pts), 2048):
             d = np.linalg.norm(pts[s:s + 2048, None, :] - self.grid_xyz[None, :, :], axis=2)
@@ -75,6 +114,58 @@ class FaceReference:
                 break
         return u, v
 
+    def project_many(self, pts, u, v, first=None):
+        """project() for arrays (numpy path): the same steps and stopping rules, each
+        point leaving the iteration when it would have left project()'s loop, up to
+        VECTOR_ITERATIONS steps.  Clamped to the parameter box, except in a periodic
+        direction the face spans over a whole period: its seam is no boundary there.
+        first: (S, S_u, S_v) at the start (u, v) if known."""
+        u0, u1, v0, v1 = self.box
+        # a step longer than half the box comes from a nearly singular metric (next to a
+        # pole): shortened, so the point cannot leave for a far part of the surface
+        umax, vmax = 0.5 * (u1 - u0), 0.5 * (v1 - v0)
+        for i, (a, z) in enumerate(((u0, u1), (v0, v1))):
+            period = self.nurbs.periods[i]
+            if period is not None and z - a >= period * (1.0 - 1e-12):
+                if i == 0:
+                    u0, u1 = -np.inf, np.inf
+                else:
+                    v0, v1 = -np.inf, np.inf
+        u, v = np.array(u, dtype=float), np.array(v, dtype=float)
+        active = np.arange(len(pts))
+        for step in range(self.VECTOR_ITERATIONS):
+            if not len(active):
+                break
+            if step == 0 and first is not None:
+                x, su, sv = first
+            else:
+                x, su, sv = self.nurbs.evaluate(u[active], v[active], 1)
+            r = pts[active] - x
+            a11 = np.einsum("ij,ij->i", su, su)
+            a12 = np.einsum("ij,ij->i", su, sv)
+            a22 = np.einsum("ij,ij->i", sv, sv)
+            b1 = np.einsum("ij,ij->i", su, r)
+            b2 = np.einsum("ij,ij->i", sv, r)
+            # a trace of damping: on a pole row (S_u = 0) the step in v still exists, so
+            # a point that reached the pole moves off it again
+            damping = 1e-12 * (a11 + a22)
+            a11, a22 = a11 + damping, a22 + damping
+            det = a11 * a22 - a12 * a12
+            ok = det > 0
+            safe = np.where(ok, det, 1.0)
+            du = (a22 * b1 - a12 * b2) / safe
+            dv = (a11 * b2 - a12 * b1) / safe
+            with np.errstate(invalid="ignore", divide="ignore"):
+                shorten = np.fmin(1.0, np.fmin(umax / np.abs(du), vmax / np.abs(dv)))
+            du, dv = du * shorten, dv * shorten
+            nu = np.clip(u[active] + du, u0, u1)
+            nv = np.clip(v[active] + dv, v0, v1)
+            u[active] = np.where(ok, nu, u[active])
+            v[active] = np.where(ok, nv, v[active])
+            done = ~ok | ((np.abs(du) <= 1e-12 * (1.0 + np.abs(nu))) & (np.abs(dv) <= 1e-12 * (1.0 + np.abs(nv))))
+            active = active[~done]
+        return u, v
+
     def _min_radius(self, u, v):
         try:
             kmax = max(abs(self.surface.curvature(u, v, "Max")), abs(self.surface.curvature(u, v, "Min")))
@@ -82,10 +173,36 @@ class FaceReference:
             kmax = 0.0
         return 1.0 / kmax if kmax > 0 else np.inf
 
+    def foot(self, pts):
+        """Numpy path: foot parameters (P,), (P,), foot points, unit surface normals
+        (face orientation applied, not the flip) and smallest radii of curvature (inf
+        where the curvature is zero or, as at a pole, not defined) of points (P, 3)."""
+        nearest = self._tree.query(pts)[1]
+        su, sv = self._start_uv[nearest].T
+        first = tuple(a[nearest] for a in self._start_eval)
+        u, v = self.project_many(pts, su, sv, first)
+        x, xu, xv, xuu, xuv, xvv = self.nurbs.evaluate(u, v, 2)
+        normal, degenerate = bspline.unit_normals(xu, xv, self._area_scale)
+        kmax, kmin = bspline.principal_curvatures(xu, xv, xuu, xuv, xvv, normal)
+        k = np.fmax(np.abs(kmax), np.abs(kmin))
+        with np.errstate(divide="ignore"):
+            rmin = np.where(k > 0, 1.0 / np.where(k > 0, k, 1.0), np.inf)
+        rmin[degenerate] = np.inf
+        for i in np.flatnonzero(degenerate):
+            # a pole or apex: OCC finds the limit normal from higher derivatives
+            try:
+                normal[i] = tuple(self.surface.normal(float(u[i]), float(v[i])))
+            except Exception:       # no normal at all: the point is not measured
+                normal[i] = np.nan
+        return u, v, x, normal * self.orientation, rmin
+
     def deviation(self, x, n):
-        """x (P, K, 3) as core.errors.measure passes it, one row per patch: the smallest
-        radius of curvature is taken once per row (at its first point's foot), as the
-        radial error's r of that patch; it varies little across one patch."""
+        """x (P, K, 3) as core.errors.measure passes it, one row per patch.  Numpy path:
+        the smallest radius of curvature at each point's foot.  FreeCAD path: taken once
+        per row (at its first point's foot), as the radial error's r of that patch; it
+        varies little across one patch."""
+        if self.nurbs is not None:
+            return self._deviation_numpy(x, n)
         shape = x.shape[:-1]
         rows = x.reshape(-1, x.shape[-2] if x.ndim > 2 else 1, 3)
         pts = rows.reshape(-1, 3)
@@ -105,6 +222,17 @@ class FaceReference:
         nf *= self.sign
         d *= self.sign
         radial = np.where(np.isfinite(rmin), d / np.where(np.isfinite(rmin), rmin, 1.0) * 100.0, np.nan)
+        normal = angle_deg(n.reshape(-1, 3), nf)
+        return d.reshape(shape), radial.reshape(shape), normal.reshape(shape)
+
+    def _deviation_numpy(self, x, n):
+        shape = x.shape[:-1]
+        pts = x.reshape(-1, 3)
+        _, _, foot, nf, rmin = self.foot(pts)
+        nf = nf * self.sign
+        d = np.einsum("ij,ij->i", pts - foot, nf)
+        finite = np.isfinite(rmin)
+        radial = np.where(finite, d / np.where(finite, rmin, 1.0) * 100.0, np.nan)
         normal = angle_deg(n.reshape(-1, 3), nf)
         return d.reshape(shape), radial.reshape(shape), normal.reshape(shape)
 

@@ -1,0 +1,257 @@
+# SPDX-License-Identifier: LGPL-2.1-or-later
+"""The numpy B-spline/NURBS evaluator (NagataWB.bspline) against FreeCAD's own
+Surface.value/getDN/normal/curvature, and the vectorised FaceReference against the
+FreeCAD path and against exact distances: on the U-channel's B-spline faces (rational
+and not), exact rational periodic surfaces (sphere, torus from toNurbs), a random
+non-uniform NURBS, a periodic B-spline and a rational Bezier surface."""
+import math
+import os
+
+import numpy as np
+import pytest
+
+from conftest import SHARED_CAD
+from fc import Part, Vector
+
+from NagataWB import bspline
+from NagataWB.verify import FaceReference
+
+RTOL = 1e-9
+UCHANNEL = os.path.join(SHARED_CAD, "uchannel1_default.step")
+DERIVATIVES = ((1, 0), (0, 1), (2, 0), (1, 1), (0, 2))
+
+
+@pytest.fixture(scope="module")
+def uchannel_faces():
+    if not os.path.exists(UCHANNEL):
+        pytest.skip("uchannel1_default.step not in shared/cad")
+    faces = [f for f in Part.read(UCHANNEL).Faces if bspline.supports(f.Surface)]
+    assert len(faces) == 9          # all B-splines; recognition finds a plane and 2 cylinders
+    return faces
+
+
+def random_nurbs(seed=3):
+    """Degree (3, 2), non-uniform knots with a double interior knot, random weights."""
+    rng = np.random.default_rng(seed)
+    nu, nv = 7, 5
+    poles = [[Vector(10.0 * i + rng.uniform(-2, 2), 8.0 * j + rng.uniform(-2, 2), rng.uniform(-5, 5))
+              for j in range(nv)] for i in range(nu)]
+    weights = [[float(rng.uniform(0.5, 2.0)) for _ in range(nv)] for _ in range(nu)]
+    s = Part.BSplineSurface()
+    s.buildFromPolesMultsKnots(poles, [4, 1, 2, 4], [3, 1, 1, 3], [0.0, 1.3, 2.0, 5.0], [-1.0, 0.2, 0.9, 2.0],
+                               False, False, 3, 2, weights)
+    return s
+
+
+def periodic_bspline():
+    """A closed tube-like surface, periodic in u (degree 3), open in v (degree 2)."""
+    nu, nv = 6, 4
+    poles = [[Vector((5 + j) * math.cos(2 * math.pi * i / nu), (4 + 0.5 * j) * math.sin(2 * math.pi * i / nu),
+                     3.0 * j + math.sin(i)) for j in range(nv)] for i in range(nu)]
+    s = Part.BSplineSurface()
+    s.buildFromPolesMultsKnots(poles, [1] * (nu + 1), [3, 1, 3], [0.0, 0.5, 1.0, 2.0, 2.5, 3.0, 4.0],
+                               [0.0, 1.0, 2.0], True, False, 3, 2)
+    assert s.isUPeriodic() and not s.isVPeriodic()
+    return s
+
+
+def rational_bezier():
+    rng = np.random.default_rng(5)
+    b = Part.BezierSurface()
+    b.increase(3, 2)
+    for i in range(4):
+        for j in range(3):
+            b.setPole(i + 1, j + 1, Vector(4.0 * i, 3.0 * j, float(rng.uniform(-1, 1))))
+            b.setWeight(i + 1, j + 1, float(rng.uniform(0.6, 1.8)))
+    return b
+
+
+def fc_derivatives(surface, u, v):
+    value = np.array([tuple(surface.value(a, b)) for a, b in zip(u, v)])
+    ders = [np.array([tuple(surface.getDN(a, b, du, dv)) for a, b in zip(u, v)]) for du, dv in DERIVATIVES]
+    return [value] + ders
+
+
+def sample(surface, n, rng, outside=0.0):
+    u0, u1, v0, v1 = surface.bounds()
+    u = rng.uniform(u0 - outside * (u1 - u0), u1 + outside * (u1 - u0), n)
+    v = rng.uniform(v0, v1, n)
+    return u, v
+
+
+def assert_agrees(ours, theirs):
+    """Each derivative order within RTOL of the largest value of that order."""
+    for order, idx in ((0, [0]), (1, [1, 2]), (2, [3, 4, 5])):
+        scale = max(np.abs(theirs[i]).max() for i in idx)
+        for i in idx:
+            err = np.abs(ours[i] - theirs[i]).max()
+            assert err <= RTOL * scale, (order, i, err, scale)
+
+
+def check_surface(surface, rng, n=60, outside=0.0):
+    ev = bspline.NurbsSurface.from_freecad(surface)
+    u, v = sample(surface, n, rng, outside)
+    ours = ev.evaluate(u, v, 2)
+    assert_agrees(ours, fc_derivatives(surface, u, v))
+    # the unit normal and the principal curvatures, signed against Surface.normal
+    normal, degenerate = bspline.unit_normals(ours[1], ours[2], np.median(np.linalg.norm(np.cross(ours[1], ours[2]), axis=1)))
+    assert not degenerate.any()
+    fc_normal = np.array([tuple(surface.normal(a, b)) for a, b in zip(u, v)])
+    assert np.abs(normal - fc_normal).max() <= RTOL
+    kmax, kmin = bspline.principal_curvatures(*ours[1:], normal)
+    fc_max = np.array([surface.curvature(a, b, "Max") for a, b in zip(u, v)])
+    fc_min = np.array([surface.curvature(a, b, "Min") for a, b in zip(u, v)])
+    scale = max(np.abs(fc_max).max(), np.abs(fc_min).max(), 1e-300)
+    assert np.abs(kmax - fc_max).max() <= 1e-8 * scale
+    assert np.abs(kmin - fc_min).max() <= 1e-8 * scale
+    return ev
+
+
+def test_uchannel_faces_evaluate_as_freecad(uchannel_faces):
+    rng = np.random.default_rng(1)
+    rational = 0
+    for face in uchannel_faces:
+        ev = check_surface(face.Surface, rng)
+        rational += ev.rational
+    assert rational == 4        # the four bend faces are rational of degree (2, 5)
+
+
+def test_random_rational_nurbs_evaluates_as_freecad():
+    s = random_nurbs()
+    ev = check_surface(s, np.random.default_rng(2), n=100)
+    assert ev.rational and ev.periods == (None, None)
+
+
+def test_sphere_and_torus_nurbs_rational_periodic():
+    rng = np.random.default_rng(4)
+    sphere = Part.makeSphere(10).toNurbs().Faces[0].Surface
+    torus = Part.makeTorus(10, 2).toNurbs().Faces[0].Surface
+    for s, periods in ((sphere, (True, False)), (torus, (True, True))):
+        ev = bspline.NurbsSurface.from_freecad(s)
+        assert ev.rational
+        assert tuple(p is not None for p in ev.periods) == periods
+        # away from the sphere's poles (no normal there); u outside one period too
+        u0, u1, v0, v1 = s.bounds()
+        u = rng.uniform(u0 - 3 * (u1 - u0), u1 + 2 * (u1 - u0), 80)
+        v = rng.uniform(v0, v1, 80) if periods[1] else rng.uniform(v0 + 0.05, v1 - 0.05, 80)
+        assert_agrees(ev.evaluate(u, v, 2), fc_derivatives(s, u, v))
+
+
+def test_periodic_bspline_wraps_like_freecad():
+    s = periodic_bspline()
+    ev = check_surface(s, np.random.default_rng(6), outside=1.5)
+    assert ev.periods[0] == pytest.approx(s.UPeriod()) and ev.periods[1] is None
+
+
+def test_rational_bezier_read_from_its_own_poles():
+    b = rational_bezier()
+    ev = check_surface(b, np.random.default_rng(7))
+    assert ev.rational and ev.degrees == (3, 2)
+
+
+def test_copy_check_catches_a_wrong_reading():
+    s = random_nurbs()
+    ev = bspline.NurbsSurface.from_freecad(s)
+    ev.check_against(s)
+    bad = bspline.NurbsSurface(ev.poles, ev.weights, ev.knots[0] * 1.01, ev.knots[1], *ev.degrees)
+    with pytest.raises(bspline.BSplineError, match="differs from FreeCAD"):
+        bad.check_against(s)
+
+
+def test_bad_arrays_are_refused_with_a_message():
+    with pytest.raises(bspline.BSplineError, match="u knots: 5 knots for 3 poles of degree 2"):
+        bspline.NurbsSurface(np.zeros((3, 2, 3)), None, [0, 0, 0, 1, 1], [0, 0, 1, 1], 2, 1)
+    with pytest.raises(bspline.BSplineError, match="poles"):
+        bspline.NurbsSurface(np.zeros((3, 2)), None, [0, 0, 0, 1, 1, 1], [0, 0, 1, 1], 2, 1)
+
+
+# ---------------------------------------------------------------- FaceReference
+
+def off_surface_points(face, rng, rows=12, per_row=9, offset=0.3):
+    u0, u1, v0, v1 = face.ParameterRange
+    u = rng.uniform(u0, u1, (rows, per_row))
+    v = rng.uniform(v0, v1, (rows, per_row))
+    x = np.array([[tuple(face.valueAt(a, b) + face.normalAt(a, b) * float(rng.uniform(-offset, offset)))
+                   for a, b in zip(ru, rv)] for ru, rv in zip(u, v)])
+    n = rng.normal(size=x.shape)
+    return x, n / np.linalg.norm(n, axis=2)[..., None]
+
+
+def test_face_reference_fast_path_agrees_with_freecad_path(uchannel_faces):
+    rng = np.random.default_rng(8)
+    for face in uchannel_faces:
+        size = face.BoundBox.DiagonalLength
+        x, n = off_surface_points(face, rng)
+        for flip in (False, True):
+            fast = FaceReference(face, flip=flip)
+            slow = FaceReference(face, flip=flip, vectorise=False)
+            assert fast.vectorised and not slow.vectorised
+            d1, r1, a1 = fast.deviation(x, n)
+            d2, r2, a2 = slow.deviation(x, n)
+            assert np.abs(d1 - d2).max() <= RTOL * size
+            assert np.abs(a1 - a2).max() <= 1e-6          # degrees
+            # the FreeCAD path takes each row's radius at its first point: compare there
+            both = np.isfinite(r2[:, 0])
+            assert np.array_equal(np.isfinite(r1[:, 0]), both)
+            assert np.allclose(r1[both, 0], r2[both, 0], rtol=1e-7, atol=1e-12)
+            # the sign follows face orientation and flip
+            assert np.sign(d1[np.abs(d1) > 1e-6]).tolist() == np.sign(d2[np.abs(d1) > 1e-6]).tolist()
+
+
+def test_face_reference_radius_per_point_is_freecads_at_the_foot(uchannel_faces):
+    rng = np.random.default_rng(9)
+    bend = [f for f in uchannel_faces if bspline.NurbsSurface.from_freecad(f.Surface).rational][0]
+    ref = FaceReference(bend)
+    x, _ = off_surface_points(bend, rng, rows=1, per_row=40)
+    u, v, foot, normal, rmin = ref.foot(x[0])
+    S = bend.Surface
+    fc_r = np.array([1.0 / max(abs(S.curvature(a, b, "Max")), abs(S.curvature(a, b, "Min"))) for a, b in zip(u, v)])
+    assert np.allclose(rmin, fc_r, rtol=1e-8)
+    fc_n = np.array([tuple(bend.normalAt(a, b)) for a, b in zip(u, v)])   # orientation applied
+    assert np.abs(normal - fc_n).max() <= RTOL
+
+
+def exact_distance_cases():
+    sphere = Part.makeSphere(10).toNurbs().Faces[0]
+    torus = Part.makeTorus(10, 2).toNurbs().Faces[0]
+    return [("sphere", sphere, lambda x: np.linalg.norm(x, axis=-1) - 10.0, 10.0),
+            ("torus", torus, lambda x: np.hypot(np.hypot(x[..., 0], x[..., 1]) - 10.0, x[..., 2]) - 2.0, 2.0)]
+
+
+@pytest.mark.parametrize("name,face,distance,radius", exact_distance_cases(), ids=["sphere", "torus"])
+def test_face_reference_exact_across_seams_and_poles(name, face, distance, radius):
+    """Closed periodic faces: points on both sides of the seam and near the sphere's poles
+    have their exact distance (the seam is no boundary; no start on a pole)."""
+    rng = np.random.default_rng(10)
+    x, n = off_surface_points(face, rng, rows=40, per_row=10, offset=0.5)
+    ref = FaceReference(face)
+    assert ref.vectorised
+    d, r, _ = ref.deviation(x, n)
+    assert np.abs(d - distance(x)).max() <= 1e-9 * radius
+    # smallest radius of curvature: the sphere's, the torus' minor one
+    assert np.allclose(d / r * 100.0, radius, rtol=1e-7)
+
+
+def test_sphere_pole_foot_has_freecads_normal_and_no_radius():
+    face = Part.makeSphere(10).toNurbs().Faces[0]
+    ref = FaceReference(face)
+    pts = np.array([[0.0, 0.0, 10.2], [0.0, 0.0, -9.9]])
+    _, v, foot, normal, rmin = ref.foot(pts)
+    assert np.allclose(np.abs(v), math.pi / 2)
+    assert np.allclose(normal, [[0, 0, 1], [0, 0, -1]], atol=1e-12)
+    assert np.all(np.isinf(rmin))
+    d, radial, _ = ref.deviation(pts[:, None, :], normal[:, None, :])
+    assert np.allclose(d[:, 0], [0.2, -0.1])
+    assert np.all(np.isnan(radial))
+
+
+def test_other_surfaces_keep_the_freecad_path():
+    curve = Part.BSplineCurve()
+    curve.interpolate([Vector(5, 0, 0), Vector(6, 0, 3), Vector(5.5, 0, 6)])
+    face = Part.SurfaceOfRevolution(curve, Vector(0, 0, 0), Vector(0, 0, 1)).toShape(0.0, math.pi, 0.0, 1.0)
+    assert type(face.Surface).__name__ == "SurfaceOfRevolution"
+    ref = FaceReference(face)
+    assert not ref.vectorised
+    x, n = off_surface_points(face, np.random.default_rng(11), rows=3, per_row=4, offset=0.1)
+    d, r, a = ref.deviation(x, n)
+    assert d.shape == (3, 4) and np.all(np.abs(d) <= 0.1 + 1e-9)
