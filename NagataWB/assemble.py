@@ -80,6 +80,7 @@ class Assembly:
         self.size = float(size)
         self.faces = {}          # face index -> dict(ids, normals, tri, quad, surface)
         self.edge_tangents = {}  # (a, b) with a < b -> (t_a, t_b) for mesh edges on sharp CAD edges
+        self.straight_edges = set()   # (a, b) with a < b: mesh edges with c = 0
 
     def add_face(self, face_index, node_ids, normals, tri, quad, surface=None):
         """node_ids (n,) the face's nodes, normals (n, 3) its oriented normals there;
@@ -126,6 +127,10 @@ class Assembly:
         if a > b:
             a, b, ta, tb = b, a, tb, ta
         self.edge_tangents[(int(a), int(b))] = (np.asarray(ta, float), np.asarray(tb, float))
+
+    def set_straight_edge(self, a, b):
+        """Mesh edge a-b gets c = 0 (a straight curve) on both sides."""
+        self.straight_edges.add((int(min(a, b)), int(max(a, b))))
 
     def corner_normals(self, face, conn):
         f = self.faces[face]
@@ -177,4 +182,7 @@ class Assembly:
                 t0 = t[:, 0] * np.sign(np.einsum("ij,ij->i", t[:, 0], d))[:, None]
                 t1 = t[:, 1] * np.sign(np.einsum("ij,ij->i", t[:, 1], d))[:, None]
                 c[idx] = tangent_edge_c(x[lo[idx]], x[hi[idx]], t0, t1)
+        if self.straight_edges:
+            straight = np.array([key in self.straight_edges for key in zip(lo.tolist(), hi.tolist())], bool)
+            c[straight] = 0.0
         return c

@@ -203,6 +203,9 @@ class _Plan:
         self.frozen = set()      # faces whose refinement stopped helping
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
         self.refinement = {i: 1.0 for i in self.sizings}
+        self.used_counts = {}    # edge -> elements of the last mesh
+        self.count_floor = {}    # edge -> at least this many elements (refined faces)
+        self.factors = {}        # face -> its last refinement factor
         self.passes = 0
         self.measured = {}
         self.measured_key = {}
@@ -245,6 +248,8 @@ class _Plan:
                 quads = False
             face_plans[fi] = {"quads": quads, "structured": fi not in self.unstructured,
                               "size": sizing.face_element_size(info, steps)}
+        for ei, n in self.count_floor.items():
+            requests[ei] = max(requests.get(ei, 1), n)
         for ei, n in self.sharp_requests.items():
             # refined faces refine their sharp edges too
             factor = max(self.refinement[f] for f in self.edge_faces[ei])
@@ -295,8 +300,10 @@ class _Plan:
         from .errors import FoldedGrid
         while True:
             try:
-                return mesher.mesh_shape(self.shape, face_plans, edge_counts,
+                mesh = mesher.mesh_shape(self.shape, face_plans, edge_counts,
                                          timeout=self.options.mesh_timeout, input_name=self.name)
+                self.used_counts = dict(mesh.edge_counts)
+                return mesh
             except FoldedGrid as exc:
                 # the mesher saw the fold itself: that face is meshed freely, as after a
                 # fold found by the verification
@@ -348,6 +355,13 @@ class _Plan:
         for fi, info, face, ids, uv, tri, quad in asm_faces:
             normals = assemble.face_node_normals(face, info, nodes[ids], uv)
             asm.add_face(fi, ids, normals, tri, quad, info.surface)
+            if fi in self.cusps and len(quad):
+                # the side across a collapsed cusp element is straight: its c would be the
+                # only first-order term of the normal along the collapsed side (see
+                # _collapse_corners); it is as short as the face is narrow there
+                collapsed = quad[quad[:, 0] == quad[:, 3]]
+                for b, c in collapsed[:, 1:3]:
+                    asm.set_straight_edge(b, c)
         self._join_edges(asm, mesh)
         return asm.build(source=self.name, tolerance=self.options.tolerance_dict(), flip=self.options.flip)
 
@@ -469,7 +483,21 @@ class _Plan:
                 continue
             # at most 2x per pass: a far-off ratio usually means a bad element, not a
             # uniformly coarse face, and must not blow the patch count up
-            self.refinement[fi] *= min(2.0, max(1.25, ratio ** (1.0 / 3.0)))
+            order = 3.0
+            if len(past) >= 2 and fi in self.factors:
+                # the order the face showed in its last refinement (a cusp corner converges
+                # only linearly), between 1 and 3
+                seen = math.log(max(past[-2] / ratio, 1.0)) / math.log(self.factors[fi])
+                order = min(3.0, max(1.0, seen))
+            factor = min(2.0, max(1.25, ratio ** (1.0 / order)))
+            self.factors[fi] = factor
+            self.refinement[fi] *= factor
+            # relative to the counts the face got, which its neighbours may have raised
+            # far above its own rule's: else refining it can leave its mesh unchanged
+            for ei in set(self.face_edges[fi]):
+                if ei in self.used_counts:
+                    self.count_floor[ei] = max(self.count_floor.get(ei, 1),
+                                               int(math.ceil(self.used_counts[ei] * factor - 1e-9)))
 
     def face_records(self, face_map, prep):
         records = []

@@ -97,6 +97,7 @@ CAD = {  # file: (expected face kinds, options); looser tolerances keep slow fil
     "gmsh_Kurbelwelle.stp": ({"cylinder": 32, "plane": 14, "cone": 12},
                              pipeline.Options(radial_percent=0.05, normal_deg=0.3)),
     "occt_OCC8842_cone_CATIA.igs": ({"cone": 2, "plane": 1}, DEFAULT),
+    "gmsh_t20_data.step": ({"cone": 10, "plane": 7, "sphere": 2, "cylinder": 2}, DEFAULT),
     "uchannel1_default.step": ({"plane": 1, "cylinder": 2, "freeform": 6},
                                pipeline.Options(radial_percent=0.1, normal_deg=0.5)),
 }
@@ -116,28 +117,27 @@ def test_shared_cad_files(name):
     _check_model(result, cad.prepare_shape(cad.read_shape(path))[0], options)
 
 
-def test_cusped_faces_are_reported_not_hidden():
-    """gmsh_t20_data.step: a hexagonal prism chamfered by a cone.  Its edges stand off the
-    faces by up to 4e-3 mm (their own tolerance); edge nodes are put back on the exact
-    faces, so the sphere and plane faces meet the defaults.  The 6 lune-shaped cone faces
-    have cusp corners (arc and side leave tangentially): the corner patch there has a
-    normal error that refining does not remove, so they must be reported as failing
-    (exit code 1), with no patch turned over and every other face ok."""
-    path = os.path.join(SHARED_CAD, "gmsh_t20_data.step")
-    result = pipeline.convert(path)
-    assert result.exit_code == 1
-    failed = {f["index"] for f in result.report["faces"] if f["status"] == "failed"}
-    assert failed == set(result.report["totals"]["failed_faces"])
-    for f in result.report["faces"]:
-        worst = max(f["measured"]["max_normal_deg"] / DEFAULT.normal_deg,
-                    (f["measured"]["max_radial_percent"] or 0.0) / DEFAULT.radial_percent)
-        assert (f["status"] == "ok") == (worst <= 1.0)
+def test_cusp_corners_get_collapsed_elements():
+    """gmsh_t20_data.step: a hexagonal prism chamfered by a cone; its 6 lune-shaped cone
+    faces have cusp corners (arc and side leave tangentially).  Each cusp is the collapsed
+    side of a quad [P, B, C, P], whose side B-C across the lune is straight (the face
+    meets the defaults: test_shared_cad_files)."""
     from NagataWB import cad, mesher
+    path = os.path.join(SHARED_CAD, "gmsh_t20_data.step")
     shape, face_map, _ = cad.prepare_shape(cad.read_shape(path))
-    assert failed == {face_map[fi - 1] for fi, _, _, _ in mesher.cusp_corners(shape)}
-    assert all(result.report["faces"][i - 1]["measured"]["max_normal_deg"] < 5.0 for i in failed)
-    assert result.report["totals"]["orientation_errors"] == 0
-    assert result.report["totals"]["max_gap"] <= 1e-9 * shape.BoundBox.DiagonalLength
+    corners = mesher.cusp_corners(shape)
+    result = pipeline.convert(shape, pipeline.Options(refine_passes=0))
+    q = result.model.blocks["quad"]
+    nodes = result.model.nodes
+    for fi, _, _, point in corners:
+        at = np.flatnonzero(np.linalg.norm(nodes - point, axis=1) < 1e-9)
+        assert len(at) == 1
+        mine = q["conn"][q["face"] == face_map[fi - 1]]
+        touching = mine[(mine == at[0]).any(axis=1)]
+        assert len(touching) >= 1
+        assert np.all(touching[:, 0] == at[0]) and np.all(touching[:, 3] == at[0])
+        c = q["c"][q["face"] == face_map[fi - 1]][(mine == at[0]).any(axis=1)]
+        assert np.all(c[:, 1] == 0.0) and np.all(c[:, 3] == 0.0)
 
 
 def test_quarter_fillet_gets_the_seed_minimum():
