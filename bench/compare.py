@@ -36,12 +36,12 @@ NAGATA_SWEEP = ((0.2, 1.0), (0.05, 0.25), (0.005, 0.025))   # (radial %, normal 
 LIMITS = {   # the defaults of the command-line options of the same names
     # a sweep does not start a run predicted to have more elements than this ...
     "max_elements": 100_000,
-    # ... or on files with free-form faces (evaluated point by point through FreeCAD) this
+    # ... or on files with free-form faces measured point by point through FreeCAD this
     "max_elements_freeform": 30_000,
     # seconds of wall time (runs and their evaluation) one method's sweep may take on a file
-    "sweep_budget": 40.0,
+    "sweep_budget": 30.0,
     # seconds one child run (a conversion, a mesh) may take before it is killed
-    "run_timeout": 150.0,
+    "run_timeout": 90.0,
 }
 BRACKET = 3.0   # errors of the two runs around the target further apart: one more run between
 
@@ -125,19 +125,19 @@ class FileBench:
         return figures
 
     def max_elements(self):
-        freeform = any(v == "freeform" for v in self.evaluator.kinds.values())
+        freeform = bool(self.evaluator.pointwise_faces)
         return min(self.limits["max_elements"], self.limits["max_elements_freeform"]) \
             if freeform else self.limits["max_elements"]
 
-    def refine(self, method, first, step, target, exponent, quick, params_of):
+    def refine(self, method, first, step, target, exponent, density, quick, params_of):
         """Refine one size parameter until the measured maximum distance reaches target:
         the next value is predicted from the error's order (exponent) and the last
         measurement, bounded so the sweep keeps several points on the curve.  When the
         first value already reaches the target, coarser values are tried first so that
         the target is bracketed (the comparison is at equal error, not at a finer mesh).
-        No run is started that is predicted (elements ~ value^-2 on a surface, cost ~
-        elements) to exceed max_elements or the method's time budget on this file; the
-        reason the sweep ended is recorded in self.sweeps[method]."""
+        No run is started that is predicted (elements ~ value^-density, cost by
+        predicted_wall) to exceed max_elements or the method's time budget on this file;
+        the reason the sweep ended is recorded in self.sweeps[method]."""
         spent = [0.0]
         budget = self.limits["sweep_budget"]
 
@@ -168,9 +168,8 @@ class FileBench:
             w = (math.log(target) - math.log(a["max_distance"])) / (
                 math.log(b["max_distance"]) - math.log(a["max_distance"]))
             v = math.exp(math.log(va) + min(max(w, 0.2), 0.8) * (math.log(vb) - math.log(va)))
-            startup = max(b.get("child_wall_seconds", 0.0) - b["seconds"], 0.0)
-            grow = min((vb / v) ** 2, 1.0)
-            if spent[0] + startup + (b["wall_seconds"] - startup) * grow > budget:
+            cost = predicted_wall(ok, b["elements"] * min((vb / v) ** density, 1.0))
+            if spent[0] + cost > budget:
                 return done(reason)
             go(v)
             runs[0] += 1
@@ -192,6 +191,7 @@ class FileBench:
                 if row["elements"] == previous["elements"]:
                     return done("coarsest mesh")   # the mesh no longer changes with the size
             return done("coarsest tried")
+        previous_err = None
         for _ in range(3 if quick else 9):
             if "error" in row:
                 return done("failed")
@@ -199,18 +199,20 @@ class FileBench:
             if err <= target:
                 return tightened("reached")
             ratio = (0.85 * target / err) ** (1.0 / exponent)
-            nxt = value * min(max(ratio, 0.25), 0.6)
-            grow = (value / nxt) ** 2
+            # small steps near the target, unless the last step hardly helped (a mesher
+            # whose error stalls over a range of sizes)
+            stalled = previous_err is not None and err > 0.8 * previous_err
+            nxt = value * min(max(ratio, 0.25), 0.6 if stalled else 0.9)
+            previous_err = err
+            grow = (value / nxt) ** density
             cap = self.max_elements()
             if row["elements"] * grow > cap:
-                nxt = value * math.sqrt(row["elements"] / cap)
-                if nxt > 0.9 * value:
-                    return done("element cap")
+                if cap < 1.3 * row["elements"]:
+                    return done("element cap")   # no worthwhile step left below the cap
+                nxt = value * (row["elements"] / cap) ** (1.0 / density)
                 grow = cap / row["elements"]
-            # the child's start-up is paid once per run, the rest grows with the elements
-            startup = max(row.get("child_wall_seconds", 0.0) - row["seconds"], 0.0)
-            predicted = startup + (row["wall_seconds"] - startup) * grow
-            if spent[0] + predicted > budget:
+            sweep = [r for r in self.rows if r["method"] == method and "error" not in r]
+            if spent[0] + predicted_wall(sweep, row["elements"] * grow) > budget:
                 return done("time budget")
             value = nxt
             row = go(value)
@@ -218,6 +220,31 @@ class FileBench:
         if "error" not in row and row["max_distance"] <= target:
             return tightened("reached")
         return done("run limit")
+
+
+# wall seconds per element assumed while a sweep has a single run (whose time is mostly
+# fixed costs: start-up, reading, evaluation set-up); about the largest rate measured here
+# (recombined QUAD9 at 10^4 to 10^5 elements, run and evaluation)
+PRIOR_SECONDS_PER_ELEMENT = 2e-3
+COST_MARGIN = 1.25
+
+
+def predicted_wall(runs, elements):
+    """Wall seconds (run and evaluation) of a run with `elements`, from the sweep's runs so
+    far: the largest run at or below that size plus the growth rate of the wall time
+    between its last two sizes (PRIOR_SECONDS_PER_ELEMENT with one run), with a margin."""
+    runs = sorted(runs, key=lambda r: r["elements"])
+    base = [r for r in runs if r["elements"] <= elements] or runs[:1]
+    last = base[-1]
+    rate = min(last["wall_seconds"] / max(last["elements"], 1), PRIOR_SECONDS_PER_ELEMENT)
+    i = runs.index(last)
+    if i > 0:
+        prev = runs[i - 1]
+        if last["elements"] > 1.2 * prev["elements"]:
+            slope = (last["wall_seconds"] - prev["wall_seconds"]) / (last["elements"] - prev["elements"])
+            if slope > 0:
+                rate = slope
+    return last["wall_seconds"] + COST_MARGIN * rate * max(elements - last["elements"], 0.0)
 
 
 def _brief(row):
@@ -242,15 +269,21 @@ def bench_file(path, work, is_sample, quick, log, limits):
     if target is None:
         # no project result to match: a short sweep to a ten-thousandth of the part
         goal, quick = 1e-4 * fb.size, True
-    fb.refine("facets", 2e-3 * fb.size, "linear_deflection", goal, 2.0, quick,
+    elif target == 0:
+        quick = True   # plane only: every method is exact, short sweeps show it
+    # flat facets: the error is about the linear deflection, the facets grow as its
+    # inverse (h ~ sqrt(deflection)); gmsh: error ~ size^3, elements ~ size^-2
+    fb.refine("facets", 2e-3 * fb.size, "linear_deflection", goal, 1.0, 1.0, quick,
               lambda v: {"linear_deflection": v, "angular_deflection": 0.5})
     for quads, method in ((False, "gmsh_tri6"), (True, "gmsh_quad9")):
-        fb.refine(method, 0.08 * fb.size, "size", goal, 3.0, quick,
+        fb.refine(method, 0.08 * fb.size, "size", goal, 3.0, 2.0, quick,
                   lambda v, q=quads: {"size": v, "quads": q})
     return {"file": fb.name, "path": path, "sample": is_sample, "size": fb.size,
             "faces": len(fb.shape.Faces),
             "face_kinds": {k: sum(1 for v in fb.evaluator.kinds.values() if v == k)
                            for k in sorted(set(fb.evaluator.kinds.values()))},
+            "pointwise_faces": fb.evaluator.pointwise_faces,
+            "cone_apexes": len(fb.evaluator.apexes),
             "target_distance": target, "rows": fb.rows, "sweeps": fb.sweeps,
             "wall_seconds": time.perf_counter() - t0}
 

@@ -193,7 +193,10 @@ class _FreeformFace:
         from NagataWB.verify import FaceReference
         self.face = face
         self.reference = FaceReference(face)
-        self.vectorised = self.reference.vectorised
+        # the numpy path exists for B-spline and Bezier faces in pipelines whose
+        # FaceReference offers foot(); otherwise FreeCAD answers point by point
+        self.vectorised = bool(getattr(self.reference, "vectorised", False)) and \
+            hasattr(self.reference, "foot")
         self.grid = GRID if self.vectorised else FREEFORM_GRID
 
     def distance_normal(self, x):
@@ -246,6 +249,8 @@ class Evaluator:
                              if info.surface is not None else _FreeformFace(face))
         self.kinds = {i: ("freeform" if f.freeform else f.surface.kind) for i, f in self.faces.items()}
         self.apexes = cone_apexes(shape, self.faces)
+        # free-form faces measured point by point through FreeCAD (slow, coarser grid)
+        self.pointwise_faces = [i for i, f in self.faces.items() if f.freeform and not f.vectorised]
 
     def _apex_distance(self, x):
         """Distance (...) of points x (..., 3) from the nearest apex; inf without apexes."""

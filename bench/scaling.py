@@ -5,7 +5,8 @@
 
 The tolerance on one sample tool (default resources/samples/crosscup_punch.step) is
 tightened step by step (radial tolerance / f and normal tolerance / f^0.75 per step, f
-fitted to the last two runs so that the patches about triple) until the model has at least --max-patches patches (default 10^5).
+fitted to the last two runs so that the patches about triple; once the goal is within
+two such steps, one step aiming just past it) until the model has at least --max-patches patches (default 10^5).
 Each conversion runs in its own process (bench/methods.py): whole-conversion time, the
 pipeline's stage times, peak resident memory (ru_maxrss of the child and of its gmsh
 worker).  Writes OUT/scaling.json, OUT/RESULTS_scaling.md and OUT/scaling.png with the
@@ -26,6 +27,7 @@ from _paths import ROOT
 import methods
 
 DEFAULT_FILE = os.path.join(ROOT, "resources", "samples", "crosscup_punch.step")
+LAST_STEP_MARGIN = 1.2   # the last run aims at this many times --max-patches
 
 
 def sweep(path, max_patches, start=(0.2, 1.0), log=print, timeout=900):
@@ -52,9 +54,15 @@ def sweep(path, max_patches, start=(0.2, 1.0), log=print, timeout=900):
             ok = [r for r in rows if "error" not in r]
             factor = 10.0
             if len(ok) >= 2 and ok[-1]["patches"] > ok[-2]["patches"]:
-                # patches ~ tolerance^-b: a factor that about triples them
+                # patches ~ tolerance^-b: a factor that about triples them, or for the last
+                # step one that lands just past max_patches (the largest run is the dearest)
                 b = math.log(ok[-1]["patches"] / ok[-2]["patches"]) / math.log(ok[-2]["radial_percent"] / ok[-1]["radial_percent"])
-                factor = min(max(3.5 ** (1.0 / b), 3.0), 1000.0)
+                last = ok[-1]["patches"]
+                grow = 3.5
+                if last * grow * grow >= max_patches:
+                    # this step or the next would be the last: go straight past the goal
+                    grow = LAST_STEP_MARGIN * max_patches / last
+                factor = min(max(grow ** (1.0 / b), 1.2), 1000.0)
             radial /= factor
             normal /= factor ** 0.75
     return rows

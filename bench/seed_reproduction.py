@@ -37,6 +37,8 @@ RADII = (23.5, 25.0, 4.0)
 SEED_SPHERE = ((2, 1.0), (8, 0.518), (12, 0.384), (24, 0.262), (30, 0.248))
 SPHERE_R = 5.0   # mm (5000 um)
 TABLE8 = {94: (0.3857, 9.306), 210: (0.0748, 3.653)}
+# normal tolerances of the cross-cup runs: the element counts around the seed's 94 and 210
+CROSSCUP_NORMAL_TOLERANCES = (20.0, 12.0, 3.0, 2.0, 1.0)
 
 
 def table4():
@@ -127,7 +129,7 @@ def crosscup():
     from NagataWB.pipeline import Options
     tools = ("crosscup_punch.step", "crosscup_die.step", "crosscup_holder.step")
     runs = []
-    for normal in (20.0, 12.0, 8.0, 3.0, 2.0, 1.0, 0.6):
+    for normal in CROSSCUP_NORMAL_TOLERANCES:
         total = {"normal_tolerance_deg": normal, "elements": 0, "nodes": 0, "max_distance": 0.0,
                  "max_normal_deg": 0.0, "per_tool": {}}
         for t in tools:
