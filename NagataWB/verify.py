@@ -16,8 +16,11 @@ from core.nagata import QUAD_EDGES, TRI_EDGES
 from core.surfaces import angle_deg
 from NagataWB import bspline
 
-# free-form faces are measured through FreeCAD one point at a time: a coarser search
-# (one start per patch) on a finer grid
+# free-form faces on FreeCAD's path (not B-spline/Bezier) are measured one point at a
+# time: a coarser search, one start per patch.  Vectorised faces (FaceReference.vectorised)
+# take core.errors.measure's defaults like canonical faces: on the U-channel's six
+# free-form faces that costs 6.8x this search's CPU time and finds normal maxima up to
+# 0.1 % higher
 FREEFORM_GRID, FREEFORM_ITERATIONS, FREEFORM_STARTS = 6, 5, 1
 
 
@@ -244,7 +247,7 @@ def measure_face(model, face_index, reference, freeform=False):
         patches = model.patches(kind, face_index)
         if len(patches) == 0:
             continue
-        if freeform:
+        if freeform and not getattr(reference, "vectorised", False):
             per_kind[kind] = measure(patches, reference, grid=FREEFORM_GRID, iterations=FREEFORM_ITERATIONS,
                                      starts=FREEFORM_STARTS)
         else:

@@ -255,3 +255,41 @@ def test_other_surfaces_keep_the_freecad_path():
     x, n = off_surface_points(face, np.random.default_rng(11), rows=3, per_row=4, offset=0.1)
     d, r, a = ref.deviation(x, n)
     assert d.shape == (3, 4) and np.all(np.abs(d) <= 0.1 + 1e-9)
+
+
+def torus_quad_model(face, n=6):
+    """Quads over part of the torus face, nodes and normals exact, as ContactModel face 1."""
+    from core.model import ContactModel
+    from core.nagata import QuadPatches
+    us = np.linspace(0.3, 1.5, n + 1)
+    vs = np.linspace(0.2, 1.4, n + 1)
+    nodes = np.array([[tuple(face.valueAt(a, b)) for b in vs] for a in us])
+    normals = np.array([[tuple(face.normalAt(a, b)) for b in vs] for a in us])
+    quads = [[(i, j), (i + 1, j), (i + 1, j + 1), (i, j + 1)] for i in range(n) for j in range(n)]
+    qn = np.array([[nodes[a] for a in q] for q in quads])
+    qnormals = np.array([[normals[a] for a in q] for q in quads])
+    patches = QuadPatches.from_normals(qn, qnormals)
+    model = ContactModel(nodes.reshape(-1, 3))
+    conn = [[a * (n + 1) + b for a, b in q] for q in quads]
+    model.add_patches("quad", conn, qnormals, patches.c, 1)
+    return model
+
+
+def test_measure_face_takes_the_default_search_on_vectorised_faces():
+    from core.errors import measure
+    from NagataWB import verify
+    face = Part.makeTorus(10, 2).toNurbs().Faces[0]
+    model = torus_quad_model(face)
+    fast = FaceReference(face)
+    per_kind, maxima = verify.measure_face(model, 1, fast, freeform=True)
+    default = measure(model.patches("quad", 1), fast)
+    assert np.array_equal(per_kind["quad"].max_normal_deg, default.max_normal_deg)
+    assert maxima["max_normal_deg"] == pytest.approx(float(default.max_normal_deg.max()), rel=1e-12)
+    # the FreeCAD path keeps the coarse search; on exact nodes and normals of a torus both
+    # find the same error field, so the coarse maximum is no larger
+    slow = FaceReference(face, vectorise=False)
+    _, slow_maxima = verify.measure_face(model, 1, slow, freeform=True)
+    coarse = measure(model.patches("quad", 1), fast, grid=verify.FREEFORM_GRID,
+                     iterations=verify.FREEFORM_ITERATIONS, starts=verify.FREEFORM_STARTS)
+    assert slow_maxima["max_normal_deg"] == pytest.approx(float(coarse.max_normal_deg.max()), rel=1e-6)
+    assert slow_maxima["max_normal_deg"] <= maxima["max_normal_deg"] * (1 + 1e-9)
