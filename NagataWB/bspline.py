@@ -75,6 +75,7 @@ class NurbsSurface:
         self.domain = ((self.knots[0][ku], self.knots[0][nu]), (self.knots[1][kv], self.knots[1][nv]))
         self.periods = (uperiod, vperiod)
         self._spans = (_SpanBasis(self.knots[0], ku), _SpanBasis(self.knots[1], kv))
+        self._v_first = kv > ku
         self._patches = {}
 
     @classmethod
@@ -148,39 +149,51 @@ class NurbsSurface:
         return tuple(o.reshape(shape + (3,)) for o in out)
 
     def _patch(self, i, j):
-        """Coefficients (ku+1, kv+1, width) of the surface on span pair (i, j) as a
-        polynomial in the local coordinates: C[p, q] multiplies s^p t^q."""
+        """Coefficients of the surface on span pair (i, j) as a polynomial in the local
+        coordinates, C[p, q] multiplying s^p t^q, laid out for _evaluate_block: rows of
+        the direction with more terms (the matrix product's inner dimension) first."""
         key = (i, j)
         if key not in self._patches:
             bu, bv = self._spans
             A, B = bu.degree + 1, bv.degree + 1
             a0, b0 = bu.first[i], bv.first[j]
             poles = self.coef[a0:a0 + A, b0:b0 + B]
-            self._patches[key] = np.einsum("pa,qb,abw->pqw", bu.taylor[i], bv.taylor[j], poles)
+            C = np.einsum("pa,qb,abw->pqw", bu.taylor[i], bv.taylor[j], poles)
+            if self._v_first:
+                C = C.transpose(1, 0, 2)
+            self._patches[key] = np.ascontiguousarray(C.reshape(C.shape[0], -1))
         return self._patches[key]
 
     def _evaluate_block(self, u, v, order):
         bu, bv = self._spans
-        A, B, width = bu.degree + 1, bv.degree + 1, self.width
+        width = self.width
         iu, Pu = bu.powers(u, order)
         iv, Pv = bv.powers(v, order)
         pairs = ((0, 0), (1, 0), (0, 1), (2, 0), (1, 1), (0, 2))[:(1, 3, 6)[order]]
-        # grouped by span pair: a whole group is one matrix product per u derivative
+        # the matrix product runs over the direction with more terms, the rest is a
+        # short sum per point
+        if self._v_first:
+            first, second, pairs_fs = Pv, Pu, [(e, d) for d, e in pairs]
+            inner = bu.degree + 1
+        else:
+            first, second, pairs_fs = Pu, Pv, pairs
+            inner = bv.degree + 1
+        # grouped by span pair: a whole group is one matrix product per derivative
         key = iu * len(bv.first) + iv
         single = len(key) == 0 or np.all(key == key[0])
         if not single:
             perm = np.argsort(key, kind="stable")
             key = key[perm]
-            Pu = [p[perm] for p in Pu]
-            Pv = [p[perm] for p in Pv]
+            first = [p[perm] for p in first]
+            second = [p[perm] for p in second]
             iu, iv = iu[perm], iv[perm]
         bounds = np.flatnonzero(np.r_[True, key[1:] != key[:-1], True])
         H = [np.empty((len(u), width)) for _ in pairs]
         for lo, hi in zip(bounds[:-1], bounds[1:]):
-            C = self._patch(iu[lo], iv[lo]).reshape(A, B * width)
-            R = [(Pu[d][lo:hi] @ C).reshape(-1, B, width) for d in range(order + 1)]
-            for h, (d, e) in zip(H, pairs):
-                h[lo:hi] = np.einsum("gb,gbw->gw", Pv[e][lo:hi], R[d])
+            C = self._patch(iu[lo], iv[lo])
+            R = [(first[d][lo:hi] @ C).reshape(-1, inner, width) for d in range(order + 1)]
+            for h, (d, e) in zip(H, pairs_fs):
+                h[lo:hi] = np.einsum("gb,gbw->gw", second[e][lo:hi], R[d])
         if not single:
             inverse = np.empty_like(perm)
             inverse[perm] = np.arange(len(perm))
