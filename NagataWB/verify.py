@@ -33,7 +33,8 @@ class FaceReference:
     whole array of points is projected at once, and the radius of curvature is the one
     at each point's own foot.  Other surfaces (offset, revolved free-form curves, ...) go
     through FreeCAD one point at a time: OCC's own Surface.parameter() costs about 2 ms
-    per point on a B-spline, that loop about 30 us, the numpy path about 1 us."""
+    per point on a B-spline, that loop about 180 us, the numpy path about 7 us (CPU time
+    per point 0.01 mm off a U-channel bend, measured on a loaded 2-core machine)."""
 
     GRID = 40
     ITERATIONS = 8
