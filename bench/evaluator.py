@@ -270,7 +270,10 @@ class Evaluator:
             ang = _angle_unoriented(nm, ne)
             singular = np.isnan(ang)
             acc["singular"] += int(singular.sum())
-            acc["d_max"] = max(acc["d_max"], float(np.nanmax(d)))
+            kd = np.unravel_index(int(np.argmax(np.nan_to_num(d, nan=-1.0))), d.shape)
+            if d[kd] >= 0 and (d[kd] > acc["d_max"] or acc["d_at"] is None):
+                acc["d_max"] = max(acc["d_max"], float(d[kd]))
+                acc["d_at"] = (face_id, x[kd])
             acc["d_sum"] += float(np.nansum(d))
             acc["count"] += d.size
             if singular.all():
@@ -286,21 +289,23 @@ class Evaluator:
 
     def evaluate(self, mesh):
         """{elements, samples, max_distance, mean_distance, max_normal_deg, max_jump_deg,
-        jump_edges, crease_edges, singular_samples, max_normal_at, max_jump_at,
+        jump_edges, crease_edges, singular_samples, max_distance_at, max_normal_at, max_jump_at,
         per_face: {face: {max_distance, max_normal_deg}}}; with cone apexes on the part
         also max_normal_deg_off_apex and max_jump_deg_off_apex."""
         per_face = {}
         total = {"d_max": 0.0, "n_max": 0.0, "n_off": 0.0, "d_sum": 0.0, "count": 0,
-                 "singular": 0, "n_at": None}
+                 "singular": 0, "n_at": None, "d_at": None}
         for b in mesh.blocks:
             for f in np.unique(b.face):
                 sel = np.flatnonzero(b.face == f)
                 acc = {"d_max": 0.0, "n_max": 0.0, "n_off": 0.0, "d_sum": 0.0, "count": 0,
-                       "singular": 0, "n_at": None}
+                       "singular": 0, "n_at": None, "d_at": None}
                 self._face_samples(b.subset(sel), int(f), acc)
                 rec = per_face.setdefault(int(f), {"max_distance": 0.0, "max_normal_deg": 0.0})
                 rec["max_distance"] = max(rec["max_distance"], acc["d_max"])
                 rec["max_normal_deg"] = max(rec["max_normal_deg"], acc["n_max"])
+                if acc["d_at"] is not None and (total["d_at"] is None or acc["d_max"] > total["d_max"]):
+                    total["d_at"] = acc["d_at"]
                 for k in ("d_max", "n_off"):
                     total[k] = max(total[k], acc[k])
                 if acc["n_at"] is not None and (total["n_at"] is None or acc["n_max"] > total["n_max"]):
@@ -313,6 +318,7 @@ class Evaluator:
                "mean_distance": total["d_sum"] / total["count"] if total["count"] else float("nan"),
                "max_normal_deg": total["n_max"], "max_jump_deg": jump, "jump_edges": n_edges,
                "crease_edges": n_crease, "singular_samples": total["singular"],
+               "max_distance_at": self._where(*total["d_at"]) if total["d_at"] is not None else None,
                "max_normal_at": self._where(*total["n_at"]) if total["n_at"] is not None else None,
                "max_jump_at": self._where(*jump_at) if jump_at is not None else None,
                "per_face": per_face}
