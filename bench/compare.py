@@ -380,19 +380,45 @@ def tables(files, summary, machine, seconds, sample_source, partial):
     L.append("")
     L.append("### Every run")
     L.append("")
-    L.append("| file | method | setting | elements | nodes | max dist | mean dist | max normal ° | max jump ° | time s | peak MB |")
-    L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+    L.append("Time s is the conversion (or meshing) itself; wall s the whole run with its "
+             "process start and the evaluation, what the sweep budget counts.")
+    L.append("")
+    L.append("| file | method | setting | elements | nodes | max dist | mean dist | max normal ° | max jump ° | time s | wall s | peak MB |")
+    L.append("|---|---|---|---|---|---|---|---|---|---|---|---|")
     for f in files:
         for r in f["rows"]:
             if "error" in r:
-                L.append("| %s | %s | %s | failed: %s |  |  |  |  |  |  |  |" % (
+                L.append("| %s | %s | %s | failed: %s |  |  |  |  |  |  |  |  |" % (
                     f["file"], r["method"], r["label"], r["error"].replace("|", "/")[:160]))
                 continue
-            L.append("| %s | %s | %s | %d | %d | %s | %s | %s | %s | %.2f | %.0f |" % (
+            L.append("| %s | %s | %s | %d | %d | %s | %s | %s | %s | %.2f | %s | %.0f |" % (
                 f["file"], r["method"], r["label"], r["elements"], r["nodes"],
                 _fmt(r["max_distance"]), _fmt(r["mean_distance"]), _fmt(r["max_normal_deg"]),
-                _fmt(r["max_jump_deg"]), r["seconds"], r["peak_rss_mb"]))
+                _fmt(r["max_jump_deg"]), r["seconds"],
+                "%.1f" % r["wall_seconds"] if "wall_seconds" in r else "-", r["peak_rss_mb"]))
     L.append("")
+    apex_files = [f for f in files if f.get("cone_apexes")]
+    if apex_files:
+        L.append("### Parts with a cone face ending in its apex")
+        L.append("")
+        L.append("The maxima over all samples and over the samples farther than %g %% of the "
+                 "part's diagonal from every apex (\"away\"), and how far from the nearest apex "
+                 "the maximum normal error and the maximum distance lie." % (100 * ev_mod.APEX_ZONE))
+        L.append("")
+        L.append("| file | method | setting | elements | max normal ° | away | its distance from the apex | "
+                 "max jump ° | away | max dist | its distance from the apex |")
+        L.append("|---|---|---|---|---|---|---|---|---|---|---|")
+        for f in apex_files:
+            for r in f["rows"]:
+                if "error" in r or "max_normal_deg_off_apex" not in r:
+                    continue
+                na, da = r.get("max_normal_at") or {}, r.get("max_distance_at") or {}
+                L.append("| %s | %s | %s | %d | %s | %s | %s | %s | %s | %s | %s |" % (
+                    f["file"], r["method"], r["label"], r["elements"], _fmt(r["max_normal_deg"]),
+                    _fmt(r["max_normal_deg_off_apex"]), _fmt(na.get("apex_distance")),
+                    _fmt(r["max_jump_deg"]), _fmt(r["max_jump_deg_off_apex"]),
+                    _fmt(r["max_distance"]), _fmt(da.get("apex_distance"))))
+        L.append("")
     L.append("### At equal maximum distance error (the project's default run)")
     L.append("")
     L.append("Per method the coarsest run whose measured maximum distance is at most the "
