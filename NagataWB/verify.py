@@ -119,9 +119,9 @@ class FaceReference:
         return u, v
 
     def project_many(self, pts, u, v, first=None):
-        """project() for arrays (numpy path): the same steps and stopping rules, each
-        point leaving the iteration when it would have left project()'s loop, up to
-        VECTOR_ITERATIONS steps.  Clamped to the parameter box, except in a periodic
+        """project() for arrays (numpy path): the same steps, each point leaving the
+        iteration when its step as taken (after the clamp) is below project()'s
+        threshold, up to VECTOR_ITERATIONS steps.  Clamped to the parameter box, except in a periodic
         direction the face spans over a whole period: its seam is no boundary there.
         first: (S, S_u, S_v) at the start (u, v) if known."""
         u0, u1, v0, v1 = self.box
@@ -164,9 +164,12 @@ class FaceReference:
             du, dv = du * shorten, dv * shorten
             nu = np.clip(u[active] + du, u0, u1)
             nv = np.clip(v[active] + dv, v0, v1)
+            # the step as taken: a coordinate held by the box is not moving any more (the
+            # FreeCAD loop would repeat that step unchanged until ITERATIONS)
+            mu, mv = nu - u[active], nv - v[active]
             u[active] = np.where(ok, nu, u[active])
             v[active] = np.where(ok, nv, v[active])
-            done = ~ok | ((np.abs(du) <= 1e-12 * (1.0 + np.abs(nu))) & (np.abs(dv) <= 1e-12 * (1.0 + np.abs(nv))))
+            done = ~ok | ((np.abs(mu) <= 1e-12 * (1.0 + np.abs(nu))) & (np.abs(mv) <= 1e-12 * (1.0 + np.abs(nv))))
             active = active[~done]
         return u, v
 
