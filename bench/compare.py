@@ -337,6 +337,8 @@ def summarise(files):
                       "failed": [r["error"] for r in f["rows"] if r["method"] == m and "error" in r],
                       "best": min((r["max_distance"] for r in f["rows"]
                                    if r["method"] == m and "error" not in r), default=None),
+                      "largest": max((r["elements"] for r in f["rows"]
+                                      if r["method"] == m and "error" not in r), default=None),
                       "stopped": f.get("sweeps", {}).get(m, {}).get("stopped")}
         out.append(rec)
     return out
@@ -439,7 +441,8 @@ def tables(files, summary, machine, seconds, sample_source, partial):
         for m in COMPARED:
             r, ip = s[m]["row"], s[m]["interpolated"]
             if r is None:
-                why = ("not reached (best %s)" % _fmt(s[m]["best"])) if s[m]["best"] is not None else "no run"
+                why = ("not reached (best %s; largest run %s elements)" % (
+                    _fmt(s[m]["best"]), s[m].get("largest"))) if s[m]["best"] is not None else "no run"
                 if s[m]["stopped"]:
                     why += "; sweep stopped: " + s[m]["stopped"]
                 if s[m]["failed"]:
