@@ -177,15 +177,17 @@ def _tangent_away(edge, point):
     return d / norm if at_start else -d / norm
 
 
-def match_cusp_spacing(lengths, counts, pairs, ratio=CUSP_SPACING_RATIO):
+def match_cusp_spacing(lengths, counts, pairs, ratio=CUSP_SPACING_RATIO, most=8):
     """{edge: raised minimum} so that the two edges of every cusp pair have spacings
-    (length / count) within `ratio` of each other; the coarser one is refined."""
+    (length / count) within `ratio` of each other; the coarser one is refined, by at most
+    `most` times its count per call (a tiny edge must not fill a long one with elements)."""
     raised = {}
     for a, b in pairs:
         ha, hb = lengths[a] / counts[a], lengths[b] / counts[b]
         coarse, fine = (a, hb) if ha > hb else (b, ha)
         if max(ha, hb) > ratio * min(ha, hb):
-            raised[coarse] = max(raised.get(coarse, 1), int(math.ceil(lengths[coarse] / fine - 1e-9)))
+            n = min(int(math.ceil(lengths[coarse] / fine - 1e-9)), most * counts[coarse])
+            raised[coarse] = max(raised.get(coarse, 1), n)
     return raised
 
 
@@ -667,8 +669,9 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     on_faces = {e for f in topo for e in f["edges"]}
     cusps = cusp_pairs(shape)
     lengths = {i: e.Length for i, e in enumerate(shape.Edges, start=1)}
-    # counts only grow, so matching the cusps' spacings settles in a few rounds
-    for _ in range(12):
+    # counts only grow, so matching the cusps' spacings settles in a few rounds (and
+    # stops after two, at most 64 times a count, if a tiny edge keeps asking)
+    for _ in range(3):
         try:
             counts = meshplan.plan_edge_counts(
                 topo, {e: n for e, n in requested.items() if e in on_faces}, face_requests)

@@ -468,9 +468,9 @@ class _Plan:
             past.append(ratio)
             normal = self.measured.get(fi, {}).get("max_normal_deg")
             folded = normal is not None and normal > FOLD_DEG
-            if len(past) >= 2 and ratio > 0.9 * past[-2] and not folded:
-                # refining did not help (nodes that the CAD file itself puts off the face,
-                # by its edge tolerance, tilt smaller patches more): stop refining this face
+            if len(past) >= 3 and ratio > 0.9 * past[-2] and past[-2] > 0.9 * past[-3] and not folded:
+                # refining did not help, twice (a free mesh's worst element may not improve
+                # in one pass; a node the file puts off its face never does): stop refining
                 self.frozen.add(fi)
             if fi in self.frozen:
                 continue
@@ -494,8 +494,10 @@ class _Plan:
             self.refinement[fi] *= factor
             # relative to the counts the face got, which its neighbours may have raised
             # far above its own rule's: else refining it can leave its mesh unchanged
+            # (curved edges only: along a straight edge of a ruled face the rules ask
+            # for nothing, and extra counts there only spread into the neighbours)
             for ei in set(self.face_edges[fi]):
-                if ei in self.used_counts:
+                if ei in self.used_counts and type(self.shape.Edges[ei - 1].Curve).__name__ != "Line":
                     self.count_floor[ei] = max(self.count_floor.get(ei, 1),
                                                int(math.ceil(self.used_counts[ei] * factor - 1e-9)))
 
