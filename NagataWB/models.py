@@ -125,6 +125,22 @@ def torus(major_radius=20.0, minor_radius=5.0):
     return _checked(Part.makeTorus(major_radius, minor_radius), "torus")
 
 
+def chamfered_hex_nut(circumradius=16.0, height=10.0, chamfer_deg=30.0):
+    """A hexagonal prism whose top is chamfered by a cone touching the across-flats circle:
+    6 lune-shaped cone faces, each with two cusp corners (its arc and its side leave
+    tangentially), as on real nuts and hexagon-headed punches."""
+    V, Part = _fc()
+    pts = [V(circumradius * math.cos(math.radians(60 * k)),
+             circumradius * math.sin(math.radians(60 * k)), 0) for k in range(7)]
+    prism = Part.Face(Part.makePolygon(pts)).extrude(V(0, 0, height))
+    flats = circumradius * math.cos(math.radians(30))
+    outer = circumradius + 4.0                      # beyond the corners
+    drop = (outer - flats) * math.tan(math.radians(chamfer_deg))
+    cone = Part.makeCone(outer, flats, drop, V(0, 0, height - drop))
+    body = cone.fuse(Part.makeCylinder(2 * outer, height - drop))
+    return _checked(prism.common(body).removeSplitter(), "chamfered hex nut")
+
+
 SAMPLES = {
     "filleted_box": (filleted_box, {"plane": 6, "cylinder": 12, "sphere": 8}),
     "chamfered_cylinder": (chamfered_cylinder, {"plane": 2, "cylinder": 1, "cone": 2}),

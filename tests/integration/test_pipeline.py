@@ -139,6 +139,17 @@ def test_cusp_corners_get_collapsed_elements():
         assert np.all(c[:, 1] == 0.0) and np.all(c[:, 3] == 0.0)
 
 
+def test_generated_cusp_faces_meet_the_defaults():
+    """Cusp corners on a generated model (a chamfered hexagon, like gmsh_t20_data.step's)."""
+    from NagataWB import mesher
+    shape = models.chamfered_hex_nut()
+    corners = mesher.cusp_corners(shape)
+    assert len(corners) == 12      # two per hexagon corner
+    result = pipeline.convert(shape)
+    assert result.exit_code == 0, [f for f in result.report["faces"] if f["status"] != "ok"]
+    _check_model(result, shape)
+
+
 def test_quarter_fillet_gets_the_seed_minimum():
     """A quarter-cylinder fillet of radius 25 at the defaults: 4 elements around (the
     circle table: 3 give 0.060 %, 4 give 0.0188 % < 0.02 %) and 1 along."""
