@@ -191,7 +191,7 @@ class NurbsSurface:
         H = [np.empty((len(u), width)) for _ in pairs]
         for lo, hi in zip(bounds[:-1], bounds[1:]):
             C = self._patch(iu[lo], iv[lo])
-            R = [(first[d][lo:hi] @ C).reshape(-1, inner, width) for d in range(order + 1)]
+            R = [_thin_product(first[d][lo:hi], C).reshape(-1, inner, width) for d in range(order + 1)]
             for h, (d, e) in zip(H, pairs_fs):
                 h[lo:hi] = np.einsum("gb,gbw->gw", second[e][lo:hi], R[d])
         if not single:
@@ -214,6 +214,20 @@ class NurbsSurface:
             out.append((A[4] - W[1] * Sv - W[2] * Su - W[4] * S) / W[0])
             out.append((A[5] - 2 * W[2] * Sv - W[5] * S) / W[0])
         return out
+
+
+# rows per matrix product: cache-sized, and below OpenBLAS's threading threshold
+# (m n k < 65536 * 4), above which it starts threads for these thin products and spins a
+# second core for little gain (measured: twice the CPU time, 1.3x less wall time on 2 cores)
+PRODUCT_ROWS = 2048
+
+
+def _thin_product(a, b):
+    """a (m, k) @ b (k, n) in blocks of PRODUCT_ROWS rows."""
+    out = np.empty((a.shape[0], b.shape[1]))
+    for s in range(0, a.shape[0], PRODUCT_ROWS):
+        np.matmul(a[s:s + PRODUCT_ROWS], b, out=out[s:s + PRODUCT_ROWS])
+    return out
 
 
 class _SpanBasis:
