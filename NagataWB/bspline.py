@@ -218,7 +218,8 @@ class NurbsSurface:
 
 # rows per matrix product: cache-sized, and below OpenBLAS's threading threshold
 # (m n k < 65536 * 4), above which it starts threads for these thin products and spins a
-# second core for little gain (measured: twice the CPU time, 1.3x less wall time on 2 cores)
+# second core for little gain (measured on the U-channel's free-form faces, 2 shared cores:
+# 1.5 to 2.2 times the CPU time for at most 1.3x less wall time)
 PRODUCT_ROWS = 2048
 
 
