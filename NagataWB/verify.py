@@ -18,9 +18,9 @@ from NagataWB import bspline
 
 # free-form faces on FreeCAD's path (not B-spline/Bezier) are measured one point at a
 # time: a coarser search, one start per patch.  Vectorised faces (FaceReference.vectorised)
-# take core.errors.measure's defaults like canonical faces: on the U-channel's six
-# free-form faces that costs 6.8x this search's CPU time and finds normal maxima up to
-# 0.1 % higher
+# take core.errors.measure's defaults like canonical faces: on the U-channel at default
+# tolerances verification takes 42 s with them, 8.4 s with this search (248 s before, all
+# through FreeCAD), and they find normal maxima up to 0.1 % higher
 FREEFORM_GRID, FREEFORM_ITERATIONS, FREEFORM_STARTS = 6, 5, 1
 
 
