@@ -8,6 +8,7 @@
   <license file="LICENSE">LGPL-2.1-or-later</license>
   <depend>numpy</depend>
   <depend>gmsh</depend>
+  <depend>scipy</depend>
   <freecadmin>0.20.0</freecadmin>
   <content>
     <workbench>
