@@ -90,15 +90,14 @@ def test_generated_tools_meet_the_defaults(name):
     _check_model(result, shape)
 
 
-CAD = {  # file: (expected face kinds, options); looser tolerances keep slow files short
+CAD = {  # file: (expected face kinds, options): every file at the defaults
     "occt_screw.step": ({"plane": 4, "torus": 3, "cone": 2, "cylinder": 1}, DEFAULT),
     "caxif_xr2-ct-214_l-bracket.stp": ({"plane": 8, "cylinder": 8}, DEFAULT),
     "gmsh_cube_filet.stp": ({"cylinder": 17, "sphere": 8}, DEFAULT),
     "gmsh_Kurbelwelle.stp": ({"cylinder": 32, "plane": 14, "cone": 12}, DEFAULT),
     "occt_OCC8842_cone_CATIA.igs": ({"cone": 2, "plane": 1}, DEFAULT),
     "gmsh_t20_data.step": ({"cone": 10, "plane": 7, "sphere": 2, "cylinder": 2}, DEFAULT),
-    "uchannel1_default.step": ({"plane": 1, "cylinder": 2, "freeform": 6},
-                               pipeline.Options(radial_percent=0.1, normal_deg=0.5)),
+    "uchannel1_default.step": ({"plane": 1, "cylinder": 2, "freeform": 6}, DEFAULT),
 }
 
 
