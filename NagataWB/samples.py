@@ -23,6 +23,7 @@ import os
 import sys
 
 from NagataWB.cad import import_freecad
+from NagataWB.proxy import StatelessProxy
 
 # Dimensions in mm. Published values are named in README.md; the rest are assumptions.
 DEFAULTS = {
@@ -279,7 +280,7 @@ def describe(shape):
 
 # --- the parametric FreeCAD document --------------------------------------------------------
 
-class SampleTool:
+class SampleTool(StatelessProxy):
     """FeaturePython proxy: a sample tool whose dimensions are properties; recompute
     rebuilds its Shape with the builder above."""
 
@@ -301,18 +302,6 @@ class SampleTool:
     def execute(self, obj):
         params = {name: float(getattr(obj, name)) for name in DEFAULTS[obj.Case]}
         obj.Shape = build(obj.Case, **params)[obj.Tool]
-
-    def __getstate__(self):
-        return None
-
-    def __setstate__(self, state):
-        return None
-
-    def dumps(self):
-        return None
-
-    def loads(self, state):
-        return None
 
 
 def make_document(case, path):

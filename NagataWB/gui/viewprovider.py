@@ -11,6 +11,7 @@ import numpy as np
 import NagataWB
 from core.errors import SurfaceReference
 from NagataWB.gui import display
+from NagataWB.proxy import StatelessProxy
 
 ERROR_MAPS = ["Off", "Radial", "Normal", "Distance"]
 # error map -> (display quantity, tolerance property of the object, unit text)
@@ -24,7 +25,7 @@ def icon(name):
     return os.path.join(NagataWB.RESOURCES, "icons", name + ".svg")
 
 
-class ViewProviderContactSurface:
+class ViewProviderContactSurface(StatelessProxy):
     def __init__(self, vobj):
         self._add_properties(vobj)
         vobj.Proxy = self
@@ -237,18 +238,6 @@ class ViewProviderContactSurface:
             if src.ViewObject is not None:
                 src.ViewObject.Visibility = True
         return True
-
-    def __getstate__(self):
-        return None
-
-    def __setstate__(self, state):
-        return None
-
-    def dumps(self):
-        return None
-
-    def loads(self, state):
-        return None
 
 
 def error_references(obj, model):
