@@ -128,7 +128,10 @@ def cusp_corners(shape, max_angle_deg=CUSP_DEG):
     out = []
     for fi, face in enumerate(shape.Faces, start=1):
         for wire in face.Wires:
-            edges = [e for e in wire.OrderedEdges if not e.Degenerated]
+            try:
+                edges = [e for e in wire.OrderedEdges if not e.Degenerated]
+            except Exception:   # OCC cannot order a broken wire: no corners to look at
+                continue
             if len(edges) < 2:
                 continue
             for a, b in zip(edges, edges[1:] + edges[:1]):
