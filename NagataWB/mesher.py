@@ -38,6 +38,7 @@ import numpy as np
 from . import meshplan
 from .errors import FoldedGrid, InputError, MeshError
 
+POLL_S = 0.2     # how often a running mesher checks for the caller's cancel
 WORKER = os.path.join(os.path.dirname(os.path.abspath(__file__)), "mesh_worker.py")
 SYSTEM_PYTHON = "/usr/bin/python3"
 
@@ -578,22 +579,38 @@ def _tail(text, n=400):
     return " | ".join(pick)[-n:]
 
 
-def _run_worker(workdir, timeout, name):
+def _kill(proc):
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait()
+
+
+def _run_worker(workdir, timeout, name, poll=None):
+    """Run the worker on workdir; poll() is called every POLL_S while it runs and may
+    raise (the user's cancel), which kills the worker first."""
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONHOME", "PYTHONPATH")}
     log_path = os.path.join(workdir, "gmsh.log")
+    deadline = time.monotonic() + timeout
     with open(log_path, "w") as log:
         proc = subprocess.Popen([worker_python(), WORKER, workdir], stdout=log,
                                 stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                 cwd=workdir, env=env, start_new_session=True)
-        try:
-            rc = proc.wait(timeout=timeout)
-        except subprocess.TimeoutExpired:
+        while True:
             try:
-                os.killpg(proc.pid, signal.SIGKILL)
-            except ProcessLookupError:
-                pass
-            proc.wait()
-            raise MeshError("%s: gmsh timed out after %g s" % (name, timeout)) from None
+                rc = proc.wait(timeout=max(0.0, min(POLL_S, deadline - time.monotonic())))
+                break
+            except subprocess.TimeoutExpired:
+                if time.monotonic() >= deadline:
+                    _kill(proc)
+                    raise MeshError("%s: gmsh timed out after %g s" % (name, timeout)) from None
+            if poll is not None:
+                try:
+                    poll()
+                except BaseException:
+                    _kill(proc)
+                    raise
     with open(log_path, errors="replace") as fh:
         log_text = fh.read()
     if rc < 0:
@@ -644,12 +661,13 @@ def _check_inputs(shape, face_plans, edge_counts, name):
 
 
 def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>", algorithm=6,
-               keep_dir=None):
+               keep_dir=None, poll=None):
     """Mesh `shape` conformingly (see the module doc); returns a MeshResult.
 
     algorithm: gmsh's Mesh.Algorithm for the unstructured faces (6 Frontal-Delaunay, the
     default: it recombines into quads better than 8 along seams); keep_dir: copy the
-    worker's files (BREP, plan, log, result) there, for diagnosis."""
+    worker's files (BREP, plan, log, result) there, for diagnosis; poll: called about every
+    POLL_S seconds while gmsh runs, may raise to stop it (the worker is killed first)."""
     if int(algorithm) not in (1, 2, 5, 6, 7, 8, 9, 11):
         raise InputError("%s: gmsh has no 2D meshing algorithm %r" % (input_name, algorithm))
     t_start = time.time()
@@ -768,7 +786,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
         work.exportBrep(os.path.join(workdir, "shape.brep"))
         with open(os.path.join(workdir, "plan.json"), "w") as fh:
             json.dump(plan, fh)
-        data = _run_worker(workdir, timeout, name)
+        data = _run_worker(workdir, timeout, name, poll)
     finally:
         if keep_dir:
             shutil.copytree(workdir, keep_dir, dirs_exist_ok=True)

@@ -70,6 +70,10 @@ def check_options(options):
 def _progress(options, message, fraction):
     if options.progress is not None:
         options.progress(message, fraction)
+    _check_cancel(options, message)
+
+
+def _check_cancel(options, message):
     if options.cancel is not None and options.cancel():
         from .errors import NagataError
         raise NagataError("cancelled by the user during: %s" % message)
@@ -111,17 +115,18 @@ def convert(source, options=None, name=None):
     model = None
     for refine_pass in range(options.refine_passes + 1):
         face_plans, edge_counts = plan.mesh_plan()
-        _progress(options, "%s: meshing (pass %d)" % (name, refine_pass + 1),
-                  0.15 + 0.45 * refine_pass / (options.refine_passes + 1))
+        # each pass takes half of what is left of the bar, so it never runs backwards
+        lo, hi = 1.0 - 0.9 * 0.5 ** refine_pass, 1.0 - 0.9 * 0.5 ** (refine_pass + 1)
+        _progress(options, "%s: meshing (pass %d)" % (name, refine_pass + 1), lo)
         mesh = plan.mesh(face_plans, edge_counts)
         timer.lap("mesh")
-        _progress(options, "%s: patches (pass %d)" % (name, refine_pass + 1),
-                  0.6 + 0.3 * refine_pass / (options.refine_passes + 1))
+        _progress(options, "%s: patches (pass %d)" % (name, refine_pass + 1), lo + 0.4 * (hi - lo))
         model = plan.assemble(mesh, assemble)
         timer.lap("patches")
-        _progress(options, "%s: verifying %d patches" % (name, model.patch_count()),
-                  0.6 + 0.3 * (refine_pass + 0.5) / (options.refine_passes + 1))
-        failing = plan.verify(model, verify)
+        _progress(options, "%s: verifying %d patches" % (name, model.patch_count()), lo + 0.5 * (hi - lo))
+        failing = plan.verify(model, verify, lambda k, n: _progress(
+            options, "%s: verifying face %d of %d (pass %d)" % (name, k, n, refine_pass + 1),
+            lo + (0.5 + 0.5 * (k - 1) / n) * (hi - lo)))
         timer.lap("verify")
         if not failing or refine_pass == options.refine_passes:
             break
@@ -206,6 +211,8 @@ class _Plan:
         self.used_counts = {}    # edge -> elements of the last mesh
         self.count_floor = {}    # edge -> at least this many elements (refined faces)
         self.factors = {}        # face -> its last refinement factor
+        # while gmsh runs: the caller's cancel
+        self.poll = None if options.cancel is None else (lambda: _check_cancel(options, "%s: meshing" % name))
         self.passes = 0
         self.measured = {}
         self.measured_key = {}
@@ -301,7 +308,8 @@ class _Plan:
         while True:
             try:
                 mesh = mesher.mesh_shape(self.shape, face_plans, edge_counts,
-                                         timeout=self.options.mesh_timeout, input_name=self.name)
+                                         timeout=self.options.mesh_timeout, input_name=self.name,
+                                         poll=self.poll)
                 self.used_counts = dict(mesh.edge_counts)
                 return mesh
             except FoldedGrid as exc:
@@ -438,10 +446,13 @@ class _Plan:
                 asm.set_sharp_edge(ids[k], ids[k + 1], tangents[k], tangents[k + 1])
 
     # ------------------------------------------------------------ verification
-    def verify(self, model, verify):
+    def verify(self, model, verify, progress=None):
+        """{face: worst tolerance ratio} of the faces that miss; progress(k, n) before each."""
         failing = {}
         opt = self.options
         for fi, info in enumerate(self.infos, start=1):
+            if progress is not None:
+                progress(fi, len(self.infos))
             if info.surface is not None:
                 ref = _reference_surface(info, opt.flip)
             else:

@@ -200,6 +200,36 @@ def test_mesher_crash_is_an_error_of_that_input(monkeypatch):
     assert "frustum.step" in str(err.value)
 
 
+def test_cancel_stops_a_running_mesher(monkeypatch, tmp_path):
+    """A cancel while gmsh runs (here: hangs) kills the worker and ends the conversion
+    with the cancel, long before the mesh time limit."""
+    from NagataWB.errors import NagataError
+    import tempfile
+    monkeypatch.setenv("NAGATA_MESH_WORKER_FAULT", "hang")
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))   # the worker's folder, to find it
+    seen = []
+    options = pipeline.Options(mesh_timeout=300.0, progress=lambda message, fraction: seen.append(message),
+                               cancel=lambda: any("meshing" in m for m in seen))
+    with pytest.raises(NagataError) as err:
+        pipeline.convert(models.cone_frustum(), options, name="frustum.step")
+    assert "cancelled" in str(err.value) and "meshing" in str(err.value)
+    assert not isinstance(err.value, MeshError)       # not the time limit
+    out = subprocess.run(["pgrep", "-f", str(tmp_path)], capture_output=True, text=True)
+    assert out.stdout.strip() == ""
+
+
+def test_progress_names_every_face_verified_and_never_runs_back():
+    seen = []
+    # gmsh_t20_data.step takes several refinement passes at the defaults
+    result = pipeline.convert(os.path.join(SHARED_CAD, "gmsh_t20_data.step"),
+                              pipeline.Options(progress=lambda m, f: seen.append((m, f))))
+    n = len(result.report["faces"])
+    assert result.report["totals"]["refine_passes"] >= 2
+    assert any("verifying face %d of %d (pass 2)" % (n, n) in m for m, _ in seen)
+    fractions = [f for _, f in seen]
+    assert fractions == sorted(fractions) and 0.0 <= fractions[0] and fractions[-1] == 1.0
+
+
 def test_bad_options_are_refused_before_any_work():
     for bad in (dict(radial_percent=0.0), dict(normal_deg=-1.0), dict(distance=float("nan")),
                 dict(elements="hex"), dict(radial_percent=None, normal_deg=None)):
