@@ -101,7 +101,9 @@ class MeshResult:
 
 # ---------------------------------------------------------------- topology of a shape
 
-def _edge_index(shape):
+def edge_index(shape):
+    """index_of(edge) -> its 1-based EdgeN in shape.Edges (by OCC's isSame), the one
+    numbering of CAD edges that the mesher, the planner and the pipeline share."""
     by_hash = {}
     for i, e in enumerate(shape.Edges, start=1):
         by_hash.setdefault(e.hashCode(), []).append((i, e))
@@ -125,7 +127,7 @@ def cusp_corners(shape, max_angle_deg=CUSP_DEG):
     where two boundary edges leave at an angle below max_angle_deg, e.g. where a chamfer
     cone meets a hexagon's side tangentially.  An element there has two nearly parallel
     sides, see cusp_pairs and pipeline's collapsed cusp elements."""
-    index_of = _edge_index(shape)
+    index_of = edge_index(shape)
     out = []
     for fi, face in enumerate(shape.Faces, start=1):
         for wire in face.Wires:
@@ -249,7 +251,7 @@ def face_topology(shape, face_plans=None):
     wire in order, seams twice), structured (asked and possible), degenerate (edge ids),
     runs (per side 'u', 'v' or None: the parameter the side runs along), multiples (per
     direction, for the halving of periodic faces), split (ku, kv)."""
-    index_of = _edge_index(shape)
+    index_of = edge_index(shape)
     out = []
     for fi, face in enumerate(shape.Faces, start=1):
         plan = (face_plans or {}).get(fi, {})
@@ -739,7 +741,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                                 % (name, fi, n, runs))
             piece_count[k] = n // k_along
 
-    edge_slot = _edge_index(work)
+    edge_slot = edge_index(work)
 
     def count_of(edge):
         return piece_count.get(edge_slot(edge) - 1)

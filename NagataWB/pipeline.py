@@ -167,8 +167,8 @@ def _max(values):
 def shape_topology(shape):
     """face_edges {face: [edge, ...]} and edge_faces {edge: [face, ...]}, 1-based FreeCAD
     FaceN/EdgeN numbers; an edge used twice by one face (a seam) is listed twice there."""
-    from .mesher import _edge_index
-    index_of = _edge_index(shape)   # the mesher's own EdgeN lookup: one numbering
+    from .mesher import edge_index
+    index_of = edge_index(shape)   # the mesher's own EdgeN lookup: one numbering
     face_edges, edge_faces = {}, {}
     for fi, face in enumerate(shape.Faces, start=1):
         ids = [index_of(e) for w in face.Wires for e in w.Edges]
