@@ -534,7 +534,7 @@ def plots(files, out_dir):
         axes[0, 0].set_ylabel(label)
         axes[0, 0].legend(fontsize=8)
         fig.suptitle(label + " against element count (log-log)")
-        fig.tight_layout()
+        fig.tight_layout(rect=(0, 0, 1, 0.97))   # room for the title above the panels
         p = os.path.join(out_dir, fname)
         fig.savefig(p, dpi=90)
         plt.close(fig)
