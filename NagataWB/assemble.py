@@ -172,17 +172,22 @@ class Assembly:
         n_hi = np.where(swap[:, None], na, nb)
         x = self.nodes
         c = normal_edge_c(x[lo], x[hi], n_lo, n_hi)
+        # mesh edges as one integer each, to look the special ones up without a loop
+        code = lo.astype(np.int64) * len(x) + hi
         if self.edge_tangents:
-            keys = list(zip(lo.tolist(), hi.tolist()))
-            idx = [k for k, key in enumerate(keys) if key in self.edge_tangents]
-            if idx:
-                idx = np.array(idx)
-                t = np.array([self.edge_tangents[keys[k]] for k in idx])  # (m, 2, 3)
+            keys = np.array(list(self.edge_tangents), np.int64).reshape(-1, 2)
+            order = np.argsort(keys[:, 0] * len(x) + keys[:, 1])
+            sorted_codes = (keys[:, 0] * len(x) + keys[:, 1])[order]
+            pos = np.clip(np.searchsorted(sorted_codes, code), 0, len(sorted_codes) - 1)
+            idx = np.flatnonzero(sorted_codes[pos] == code)
+            if len(idx):
+                tangents = np.array(list(self.edge_tangents.values()))[order]     # (m, 2, 3)
+                t = tangents[pos[idx]]
                 d = x[hi[idx]] - x[lo[idx]]
                 t0 = t[:, 0] * np.sign(np.einsum("ij,ij->i", t[:, 0], d))[:, None]
                 t1 = t[:, 1] * np.sign(np.einsum("ij,ij->i", t[:, 1], d))[:, None]
                 c[idx] = tangent_edge_c(x[lo[idx]], x[hi[idx]], t0, t1)
         if self.straight_edges:
-            straight = np.array([key in self.straight_edges for key in zip(lo.tolist(), hi.tolist())], bool)
-            c[straight] = 0.0
+            keys = np.array(list(self.straight_edges), np.int64).reshape(-1, 2)
+            c[np.isin(code, keys[:, 0] * len(x) + keys[:, 1])] = 0.0
         return c
