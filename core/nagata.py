@@ -8,7 +8,9 @@ Edge curve between x0 and x1:  x(t) = x0 + (d - c) t + c t^2,  d = x1 - x0.
 Degenerate cases, handled in this order (the rules are part of the file format,
 because the exported c vectors are the ones computed here; docs/core.md has them too):
 
-R0  coincident end points (|d| = 0), a zero or non-finite input vector: c = 0.
+R0  coincident end points (|d| = 0, or every |d_i| below MIN_CHORD = 2^-969, about
+    2e-292, where c would be a subnormal number too coarse for the bounds below), a zero
+    or non-finite input vector: c = 0.
     (The normals need not be unit vectors: they are normalised first.)
 R1  parallel or antiparallel normals (|n0 - n1| or |n0 + n1| below PARALLEL_TOL, i.e.
     an angle below about 1e-9 rad from 0 or pi): c = 0, straight edge.  The formula is
@@ -35,6 +37,7 @@ import numpy as np
 
 PARALLEL_TOL = 1e-9
 C_MAX = 2.0
+MIN_CHORD = 2.0 ** -969    # R0 below this (np.finfo(float).tiny * 2^53)
 
 
 def _dot(a, b):
@@ -68,11 +71,14 @@ def _inputs(x0, x1, a0, a1):
         d = np.where(finite[..., None], x1 - x0, 0.0)
     finite &= np.isfinite(d).all(axis=-1)
     d = np.where(finite[..., None], d, 0.0)
+    # a chord this short has a c that scales back into subnormal numbers, too coarse to
+    # keep the rules' bounds: R0
+    representable = np.abs(d).max(axis=-1) >= MIN_CHORD
     _, exponent = np.frexp(np.abs(d).max(axis=-1))
     d = np.ldexp(d, -exponent[..., None])
     a0 = _unit(np.where(finite[..., None], a0, 0.0) / _safe_max(a0, finite))
     a1 = _unit(np.where(finite[..., None], a1, 0.0) / _safe_max(a1, finite))
-    usable = finite & (_dot(d, d) > 0) & (_dot(a0, a0) > 0) & (_dot(a1, a1) > 0)
+    usable = finite & representable & (_dot(d, d) > 0) & (_dot(a0, a0) > 0) & (_dot(a1, a1) > 0)
     return d, a0, a1, usable, exponent
 
 

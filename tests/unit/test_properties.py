@@ -151,3 +151,18 @@ def test_model_round_trip_on_any_floats(nodes, c):
     assert dumps(back) == text
     expected = np.where(np.isfinite(m.nodes), m.nodes, np.nan)
     np.testing.assert_array_equal(back.nodes, expected)
+
+
+def test_subnormal_chords_are_r0():
+    """The example hypothesis found: a chord of a few subnormal units, where the scaled-back
+    c rounded past the R3 bound; such chords now give c = 0 (R0), longer ones are kept."""
+    from core.nagata import MIN_CHORD, normal_edge_c, tangent_edge_c
+    x0 = np.zeros(3)
+    tiny = np.array([1.5e-323, 4.4e-323, 0.0])
+    t0, t1 = np.array([0.0, 1.0, 0.0]), np.array([0.70710678, -0.70710678, 0.0])
+    assert np.all(tangent_edge_c(x0, tiny, t0, t1) == 0.0)
+    assert np.all(normal_edge_c(x0, tiny, t0, t1) == 0.0)
+    small = np.array([MIN_CHORD, 2 * MIN_CHORD, 0.0]) * 4
+    c = tangent_edge_c(x0, small, np.array([1.0, 1.0, 0.0]), np.array([1.0, 3.0, 0.0]))
+    assert np.any(c != 0.0)
+    check_bounds(c, small)
