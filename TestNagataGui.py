@@ -338,8 +338,9 @@ class NagataGuiTest(unittest.TestCase):
         finally:
             progress.install()
         self.assertEqual(len(made), 1)
-        # the GUI thread kept running while the conversion worked, and the work stopped early
-        self.assertGreater(made[0].pumps, 3)
+        # the GUI thread kept running while the conversion worked (its pump pressed Cancel,
+        # which reaches a running mesher within 0.2 s), and the work stopped early
+        self.assertGreaterEqual(made[0].pumps, 1)
         self.assertGreaterEqual(len(made[0].messages), 2)
         self.assertLess(made[0].messages[-1][2], 1.0)
         self.assertEqual(obj.Status, nf.STATUS_CANCELLED)
