@@ -542,14 +542,16 @@ def _apex_quads(cone, nodes, tri, quad, quad_uv, tri_uv, size):
     if not sel.any():
         return tri, quad, quad_uv
     k = np.argmax(at_apex[sel], axis=1)
-    rows = np.arange(sel.sum())
-    t, tuv = tri[sel], tri_uv[sel]
-    order = np.stack([k, (k + 1) % 3, (k + 2) % 3], axis=1)
-    p, b, c = (t[rows, order[:, i]] for i in range(3))
-    puv, buv, cuv = (tuv[rows, order[:, i]] for i in range(3))
-    new_quads = np.stack([p, b, c, p], axis=1)
-    new_uv = np.stack([puv, buv, cuv, puv], axis=1)
+    new_quads, new_uv = _collapsed(tri[sel], k), _collapsed(tri_uv[sel], k)
     return tri[~sel], np.concatenate([quad, new_quads]), np.concatenate([quad_uv, new_uv])
+
+
+def _collapsed(tri, k):
+    """Triangles [., ., .] (T, 3, ...) as collapsed quads [P, B, C, P] with P their corner k
+    (T,), in the triangles' own cyclic order; works on node ids and on per-corner data."""
+    rows = np.arange(len(tri))
+    p, b, c = (tri[rows, (k + i) % 3] for i in range(3))
+    return np.stack([p, b, c, p], axis=1)
 
 
 def _collapse_corners(tri, quad, at_corner):
@@ -563,11 +565,8 @@ def _collapse_corners(tri, quad, at_corner):
     quad_hit = at_corner[quad].any(axis=1) if len(quad) else np.zeros(0, bool)
     if not tri_hit.any() and not quad_hit.any():
         return tri, quad
-    new_tri, new_quad = [tri[~tri_hit]], [quad[~quad_hit]]
-    for t in tri[tri_hit]:
-        k = int(np.argmax(at_corner[t]))
-        p, b, c = t[k], t[(k + 1) % 3], t[(k + 2) % 3]
-        new_quad.append(np.array([[p, b, c, p]]))
+    new_tri = [tri[~tri_hit]]
+    new_quad = [quad[~quad_hit], _collapsed(tri[tri_hit], np.argmax(at_corner[tri[tri_hit]], axis=1))]
     for q in quad[quad_hit]:
         if q[0] == q[3] or q[1] == q[2]:
             new_quad.append(q[None])      # already collapsed (a cone apex)
