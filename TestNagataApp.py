@@ -10,7 +10,7 @@ import unittest
 import FreeCAD
 import Part
 
-import NagataWB.feature as nf
+import NagataWB.objects.feature as nf
 from core.model import dumps, loads
 
 TOL = {"radial_percent": 0.5, "normal_deg": 2.0}

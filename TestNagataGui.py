@@ -14,7 +14,7 @@ import Part
 from PySide import QtGui
 
 import NagataWB
-import NagataWB.feature as nf
+import NagataWB.objects.feature as nf
 from core.model import dumps, loads
 
 TOL = {"radial_percent": 0.5, "normal_deg": 2.0}
@@ -170,7 +170,7 @@ class NagataGuiTest(unittest.TestCase):
         console = [w for w in QtGui.QApplication.allWidgets()
                    if isinstance(w, QtGui.QPlainTextEdit) and w.objectName() == "Python console"][0]
         lines = [l.lstrip(">. ") for l in console.toPlainText().splitlines()]
-        made = [l for l in lines if "NagataWB.feature.makeContactSurface(App.getDocument('%s')" % self.doc.Name in l]
+        made = [l for l in lines if "NagataWB.objects.feature.makeContactSurface(App.getDocument('%s')" % self.doc.Name in l]
         self.assertTrue(made)
         self.assertIn("App.getDocument('%s').recompute()" % self.doc.Name, lines)
         namespace = {"App": FreeCAD, "Gui": FreeCADGui, "NagataWB": NagataWB}

@@ -42,7 +42,7 @@ def _optional_positive(text):
 
 
 def _formats(text):
-    from . import export
+    from NagataWB.exporters import export
     names = [f.strip().lower() for f in text.split(",") if f.strip()]
     unknown = [f for f in names if f not in export.FORMATS]
     if unknown or not names:
@@ -90,7 +90,7 @@ def _stem(path):
 
 
 def output_paths(args, inp):
-    from . import export
+    from NagataWB.exporters import export
     stem = _stem(inp)
     paths = {"report.json": os.path.join(args.output, stem + ".report.json"),
              "report.md": os.path.join(args.output, stem + ".report.md")}
@@ -100,7 +100,7 @@ def output_paths(args, inp):
 
 
 def options_from_args(args, progress=None):
-    from .pipeline import Options
+    from NagataWB.pipeline import Options
     return Options(radial_percent=args.radial, normal_deg=args.normal, distance=args.distance,
                    elements=args.elements, flip=args.flip, max_aspect=args.max_aspect,
                    max_patches=args.max_patches, mesh_timeout=args.mesh_timeout, progress=progress)
@@ -108,9 +108,10 @@ def options_from_args(args, progress=None):
 
 def convert_one(args, inp):
     """Convert one input and write its outputs. Returns (exit code, summary dict, message)."""
-    from . import export, output, report
-    from .errors import NagataError
-    from .pipeline import convert
+    from NagataWB.exporters import export, output
+    from NagataWB import report
+    from NagataWB.errors import NagataError
+    from NagataWB.pipeline import convert
     t0 = time.perf_counter()
     try:
         paths = output_paths(args, inp)

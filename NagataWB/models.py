@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from NagataWB.cad import import_freecad
+from NagataWB.cadinput.cad import import_freecad
 
 
 def _fc():

@@ -52,7 +52,7 @@ POLICIES = ("auto", "quad", "tri")
 
 def check_options(options):
     """Reject option values that cannot mean anything, before any work is done."""
-    from .errors import InputError
+    from NagataWB.errors import InputError
     for name in ("radial_percent", "normal_deg", "distance"):
         v = getattr(options, name)
         if v is not None and not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
@@ -75,7 +75,7 @@ def _progress(options, message, fraction):
 
 def _check_cancel(options, message):
     if options.cancel is not None and options.cancel():
-        from .errors import NagataError
+        from NagataWB.errors import NagataError
         raise NagataError("cancelled by the user during: %s" % message)
 
 
@@ -92,7 +92,11 @@ class _Timer:
 
 def convert(source, options=None, name=None):
     """Convert a path, a Part.Shape or a list of faces into verified Nagata patches."""
-    from . import assemble, cad, recognize, report as report_mod, sizing, verify
+    from NagataWB.patches import assemble
+    from NagataWB.cadinput import cad, recognize
+    from NagataWB import report as report_mod
+    from NagataWB.meshing import sizing
+    from NagataWB.verification import verify
     options = options or Options()
     check_options(options)
     timer = _Timer()
@@ -167,7 +171,7 @@ def _max(values):
 def shape_topology(shape):
     """face_edges {face: [edge, ...]} and edge_faces {edge: [face, ...]}, 1-based FreeCAD
     FaceN/EdgeN numbers; an edge used twice by one face (a seam) is listed twice there."""
-    from .mesher import edge_index
+    from NagataWB.meshing.mesher import edge_index
     index_of = edge_index(shape)   # the mesher's own EdgeN lookup: one numbering
     face_edges, edge_faces = {}, {}
     for fi, face in enumerate(shape.Faces, start=1):
@@ -188,7 +192,7 @@ class _Plan:
     """State of one conversion between the passes: sizing, refinement, mesh plan."""
 
     def __init__(self, shape, infos, options, name):
-        from . import sizing
+        from NagataWB.meshing import sizing
         self.shape, self.infos, self.options, self.name = shape, infos, options, name
         self.size = shape.BoundBox.DiagonalLength
         self.face_edges, self.edge_faces = shape_topology(shape)
@@ -197,7 +201,7 @@ class _Plan:
         self.sizings = {i: sizing.size_face(info, options) for i, info in enumerate(infos, start=1)}
         self.smooth_deg = 0.5 if options.normal_deg is None else min(0.5, 0.5 * options.normal_deg)
         self.sharp_requests = self._sharp_edge_requests()
-        from . import mesher
+        from NagataWB.meshing import mesher
         self.cusps = {}          # face -> corner points where its boundary edges are tangent
         for fi, _, _, point in mesher.cusp_corners(shape):
             self.cusps.setdefault(fi, []).append(point)
@@ -220,7 +224,7 @@ class _Plan:
 
     def _sharp_edge_requests(self):
         """Counts the sharp CAD edges need as curves of their own (see sizing)."""
-        from . import sizing
+        from NagataWB.meshing import sizing
         out = {}
         for ei, faces in self.edge_faces.items():
             pts = self.edge_samples.get(ei)
@@ -234,8 +238,8 @@ class _Plan:
         return out
 
     def mesh_plan(self):
-        from . import sizing
-        from .errors import CapExceeded
+        from NagataWB.meshing import sizing
+        from NagataWB.errors import CapExceeded
         requests = {}
         face_plans = {}
         for fi, info in enumerate(self.infos, start=1):
@@ -286,7 +290,7 @@ class _Plan:
         return face_plans, requests
 
     def _edge_request(self, fi, ei, info, steps, pts):
-        from . import sizing
+        from NagataWB.meshing import sizing
         uv = None
         if info.surface is None and "u" in steps:
             # free-form: the edge's (u, v) on the face, projected once and kept
@@ -303,8 +307,8 @@ class _Plan:
         return total
 
     def mesh(self, face_plans, edge_counts):
-        from . import mesher
-        from .errors import FoldedGrid
+        from NagataWB.meshing import mesher
+        from NagataWB.errors import FoldedGrid
         while True:
             try:
                 mesh = mesher.mesh_shape(self.shape, face_plans, edge_counts,

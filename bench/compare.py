@@ -62,7 +62,7 @@ def sample_files(tmp):
 def shared_files():
     """The third-party files, those with B-spline faces (measured point by point through
     FreeCAD, the slowest to evaluate) last, so a cut-short run keeps the others."""
-    from NagataWB.cad import read_shape
+    from NagataWB.cadinput.cad import read_shape
     paths = sorted(p for p in glob.glob(os.path.join(SHARED_CAD, "*"))
                    if os.path.splitext(p)[1].lower() in (".step", ".stp", ".igs", ".iges"))
 
@@ -77,7 +77,7 @@ def shared_files():
 
 class FileBench:
     def __init__(self, path, work, log, limits):
-        from NagataWB.cad import read_shape
+        from NagataWB.cadinput.cad import read_shape
         self.path, self.work, self.log, self.limits = path, work, log, limits
         self.name = os.path.basename(path)
         self.shape = read_shape(path)

@@ -27,7 +27,7 @@ edges that lie on a CAD crease (exact normals of the two faces more than CREASE_
 at the edge middle): what a contact algorithm feels sliding across the edge.
 
 Free-form faces (B-spline, Bezier) are projected with the pipeline's numpy Gauss-Newton
-projection (NagataWB.verify.FaceReference, about 1 us per point) and sampled on the same
+projection (NagataWB.verification.verify.FaceReference, about 1 us per point) and sampled on the same
 GRID as every other face; other free-form surfaces go point by point through FreeCAD on
 FREEFORM_GRID.  Where the part has a cone face that ends in its apex, the maximum normal
 error and jump are also given away from the apex (samples farther than APEX_ZONE x the
@@ -190,7 +190,7 @@ class _FreeformFace:
     freeform = True
 
     def __init__(self, face):
-        from NagataWB.verify import FaceReference
+        from NagataWB.verification.verify import FaceReference
         self.face = face
         self.reference = FaceReference(face)
         # the numpy path exists for B-spline and Bezier faces in pipelines whose
@@ -239,7 +239,7 @@ def cone_apexes(shape, faces):
 
 class Evaluator:
     def __init__(self, shape):
-        from NagataWB.recognize import recognize
+        from NagataWB.cadinput.recognize import recognize
         self.shape = shape
         self.size = shape.BoundBox.DiagonalLength
         self.faces = {}

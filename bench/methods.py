@@ -72,12 +72,12 @@ def _nagata(path, params, out_dir):
 
 def _facets(path, params, out_dir):
     import numpy as np
-    from NagataWB.cad import import_freecad
+    from NagataWB.cadinput.cad import import_freecad
     import_freecad()
     import MeshPart
     lin, ang = float(params["linear_deflection"]), float(params["angular_deflection"])
     t0 = time.perf_counter()
-    from NagataWB.cad import read_shape
+    from NagataWB.cadinput.cad import read_shape
     shape = read_shape(path)
     mesh = MeshPart.meshFromShape(Shape=shape, LinearDeflection=lin, AngularDeflection=ang,
                                   Relative=False)

@@ -57,7 +57,7 @@ def table4():
 
 
 def _convert_and_measure(path, options):
-    from NagataWB.cad import read_shape
+    from NagataWB.cadinput.cad import read_shape
     from NagataWB.pipeline import convert
     import evaluator as E
     t0 = time.perf_counter()

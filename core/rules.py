@@ -23,7 +23,7 @@ tori; longer / shorter side on planes and free-form faces) so a caller can force
 axial elements.  Tori and triangles on cones default to a cap of 2 (the largest ratio
 the seed studied); elsewhere there is none (one quad axially suffices).
 
-dims per kind (the names NagataWB.recognize produces; aliases in brackets):
+dims per kind (the names NagataWB.cadinput.recognize produces; aliases in brackets):
   plane     size [a, b]  (or u_length, v_length)
   cylinder  radius, angle (circumferential span, rad), length (axial)
   cone      radius_min, radius_max (distance from the axis at the face's two ends),

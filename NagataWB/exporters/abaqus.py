@@ -16,7 +16,7 @@ Both have one element set FACE_<n> per CAD face, the set TOOL of all, a referenc
 the SPOS side (the side the normals point to)."""
 import numpy as np
 
-from .common import MID_UV, PatchOrder, QuadraticMesh, format_mixed
+from NagataWB.exporters.common import MID_UV, PatchOrder, QuadraticMesh, format_mixed
 
 FLAT_TYPE = {"tri": "R3D3", "quad": "R3D4"}
 EXACT_TYPE = {"tri": "STRI65", "quad": "S8R"}

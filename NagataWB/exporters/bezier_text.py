@@ -21,7 +21,7 @@ import numpy as np
 from core import convert
 from core.model import ContactModel
 
-from .common import PatchOrder, format_mixed
+from NagataWB.exporters.common import PatchOrder, format_mixed
 
 MAGIC = "NAGATA-BEZIER"
 VERSION = 1

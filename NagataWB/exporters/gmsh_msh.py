@@ -7,7 +7,7 @@ import signal
 
 import numpy as np
 
-from .common import PatchOrder, QuadraticMesh
+from NagataWB.exporters.common import PatchOrder, QuadraticMesh
 
 GMSH_TYPE = {"tri": 9, "quad": 16}
 

@@ -12,8 +12,8 @@ The directory entry labels every surface "FACE" with the CAD face index as its s
 
 import numpy as np
 
-from ..errors import InputError
-from .common import file_stamp, patch_nets
+from NagataWB.errors import InputError
+from NagataWB.exporters.common import file_stamp, patch_nets
 
 UNIT_FLAGS = {"in": (1, "IN"), "inch": (1, "IN"), "mm": (2, "MM"), "ft": (4, "FT"), "m": (6, "M"),
               "km": (7, "KM"), "um": (9, "UM"), "cm": (10, "CM")}

@@ -14,8 +14,8 @@ fixed-point with as many decimals as 16 columns allow for the largest coordinate
 one rigid body (the first part) with *CONSTRAINED_RIGID_BODIES."""
 import numpy as np
 
-from ..errors import InputError
-from .common import PatchOrder, QuadraticMesh, format_mixed, format_rows
+from NagataWB.errors import InputError
+from NagataWB.exporters.common import PatchOrder, QuadraticMesh, format_mixed, format_rows
 
 ELFORM = {"tri": 24, "quad": 23}
 ELFORM_FLAT = 2

@@ -14,8 +14,8 @@ MANIFOLD_SURFACE_SHAPE_REPRESENTATION of one product."""
 
 import numpy as np
 
-from ..errors import InputError
-from .common import file_stamp, patch_nets
+from NagataWB.errors import InputError
+from NagataWB.exporters.common import file_stamp, patch_nets
 
 SI_PREFIX = {"mm": ".MILLI.", "m": "$", "cm": ".CENTI.", "um": ".MICRO.", "km": ".KILO."}
 QUAD_ENTITIES = 29

@@ -13,9 +13,9 @@ import numpy as np
 
 from core.model import ContactModel
 
-from ..errors import InputError
+from NagataWB.errors import InputError
 
-from .common import (CORNERS, MID_EDGES, MID_UV, PatchOrder, cluster, mid_nodes, model_size)
+from NagataWB.exporters.common import (CORNERS, MID_EDGES, MID_UV, PatchOrder, cluster, mid_nodes, model_size)
 
 VTK_TYPE = {"tri": 22, "quad": 23}
 # per-patch arrays a model may carry in model.extra (native-JSON patch order)

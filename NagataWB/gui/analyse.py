@@ -22,8 +22,8 @@ def kind_colour(kind):
 
 
 def classify(obj):
-    """FaceInfo of every face of obj.Shape (NagataWB.recognize)."""
-    from NagataWB import recognize
+    """FaceInfo of every face of obj.Shape (NagataWB.cadinput.recognize)."""
+    from NagataWB.cadinput import recognize
     shape = getattr(obj, "Shape", None)
     if shape is None or shape.isNull() or not shape.Faces:
         raise ValueError("%s: has no faces to analyse" % obj.Label)

@@ -7,7 +7,7 @@ import os
 import FreeCAD
 import FreeCADGui
 
-from NagataWB import feature
+from NagataWB.objects import feature
 from NagataWB.gui.viewprovider import icon
 
 
@@ -48,8 +48,8 @@ def create_contact_surface(sources, recompute=True):
     before = set(o.Name for o in doc.Objects)
     doc.openTransaction("Create contact surface")
     try:
-        FreeCADGui.addModule("NagataWB.feature")
-        FreeCADGui.doCommand("_cs = NagataWB.feature.makeContactSurface(App.getDocument(%r), %s)"
+        FreeCADGui.addModule("NagataWB.objects.feature")
+        FreeCADGui.doCommand("_cs = NagataWB.objects.feature.makeContactSurface(App.getDocument(%r), %s)"
                              % (doc.Name, _sources_expr(sources)))
         for obj in {o.Name: o for o, _ in sources}.values():
             if obj.ViewObject is not None:
@@ -81,8 +81,8 @@ def set_error_map(objects, mode):
 def export_object(obj, path, fmt=None, force=False):
     """Export the contact surface's patches to `path` (format from the extension when
     fmt is None); recorded as one replayable line."""
-    FreeCADGui.addModule("NagataWB.feature")
-    FreeCADGui.doCommand("NagataWB.feature.export_contact_surface(%s, %r, %r, force=%r)"
+    FreeCADGui.addModule("NagataWB.objects.feature")
+    FreeCADGui.doCommand("NagataWB.objects.feature.export_contact_surface(%s, %r, %r, force=%r)"
                          % (_doc_expr(obj), os.path.abspath(path), fmt, bool(force)))
     return os.path.abspath(path)
 

@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
 """Progress and cancel of a contact-surface recompute in the GUI.
 
-The conversion runs in a worker thread (NagataWB.feature._run_pumped) while the GUI
+The conversion runs in a worker thread (NagataWB.objects.feature._run_pumped) while the GUI
 thread calls pump() every 50 ms: pump() shows the latest stage in a window-modal
 QProgressDialog, processes events (the window repaints, Cancel can be clicked) and turns
 a click into the flag that the pipeline's cancel callback reads at its next stage.
@@ -55,5 +55,5 @@ class RecomputeProgress:
 
 
 def install():
-    from NagataWB import feature
+    from NagataWB.objects import feature
     feature.set_progress_factory(RecomputeProgress)

@@ -4,7 +4,7 @@ import FreeCAD
 import FreeCADGui
 from PySide import QtCore, QtGui
 
-from NagataWB import feature
+from NagataWB.objects import feature
 from NagataWB.gui import analyse, legend
 from NagataWB.gui.viewprovider import ERROR_MAPS
 

@@ -11,7 +11,7 @@ import numpy as np
 import NagataWB
 from core.errors import SurfaceReference
 from NagataWB.gui import display
-from NagataWB.proxy import StatelessProxy
+from NagataWB.objects.proxy import StatelessProxy
 
 ERROR_MAPS = ["Off", "Radial", "Normal", "Distance"]
 # error map -> (display quantity, tolerance property of the object, unit text)
@@ -245,8 +245,9 @@ def error_references(obj, model):
     canonical faces (vectorised), the CAD face itself for free-form ones (as the pipeline
     verifies; a projection per point, so the map samples those coarsely)."""
     import copy
-    from NagataWB import recognize, verify
-    from NagataWB.feature import converted_faces
+    from NagataWB.cadinput import recognize
+    from NagataWB.verification import verify
+    from NagataWB.objects.feature import converted_faces
     refs = {}
     flipped = {int(f["index"]): bool(f.get("flipped")) for f in model.faces if "index" in f}
     for index, face in converted_faces(obj).items():

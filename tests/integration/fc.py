@@ -1,9 +1,9 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""FreeCAD and Part for the tests, imported the one safe way (NagataWB.cad.import_freecad);
+"""FreeCAD and Part for the tests, imported the one safe way (NagataWB.cadinput.cad.import_freecad);
 tests are skipped where FreeCAD is not installed."""
 import pytest
 
-from NagataWB.cad import import_freecad
+from NagataWB.cadinput.cad import import_freecad
 
 try:
     FreeCAD, Part = import_freecad()

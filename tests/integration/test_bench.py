@@ -134,7 +134,7 @@ def test_facet_normal_error_of_the_iges_cone_sits_at_its_apex(tmp_path):
     it is located next to the apex (facets there span a wide angle of the revolution),
     and away from the apex the error is several times smaller."""
     import numpy as np
-    from NagataWB.cad import read_shape
+    from NagataWB.cadinput.cad import read_shape
     from conftest import SHARED_CAD
     path = os.path.join(SHARED_CAD, "occt_OCC8842_cone_CATIA.igs")
     if not os.path.exists(path):
@@ -157,7 +157,7 @@ def test_facet_normal_error_of_the_iges_cone_sits_at_its_apex(tmp_path):
 def test_freeform_projection_agrees_with_freecads():
     """The numpy projection on B-spline faces gives FreeCAD's foot points."""
     import numpy as np
-    from NagataWB.cad import read_shape
+    from NagataWB.cadinput.cad import read_shape
     from conftest import SHARED_CAD
     path = os.path.join(SHARED_CAD, "uchannel1_default.step")
     if not os.path.exists(path):

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""The numpy B-spline/NURBS evaluator (NagataWB.bspline) against FreeCAD's own
+"""The numpy B-spline/NURBS evaluator (NagataWB.verification.bspline) against FreeCAD's own
 Surface.value/getDN/normal/curvature, and the vectorised FaceReference against the
 FreeCAD path and against exact distances: on the U-channel's B-spline faces (rational
 and not), exact rational periodic surfaces (sphere, torus from toNurbs), a random
@@ -13,8 +13,8 @@ import pytest
 from conftest import SHARED_CAD
 from fc import Part, Vector
 
-from NagataWB import bspline
-from NagataWB.verify import FaceReference
+from NagataWB.verification import bspline
+from NagataWB.verification.verify import FaceReference
 
 RTOL = 1e-9
 UCHANNEL = os.path.join(SHARED_CAD, "uchannel1_default.step")
@@ -277,7 +277,7 @@ def torus_quad_model(face, n=6):
 
 def test_measure_face_takes_the_default_search_on_vectorised_faces():
     from core.errors import measure
-    from NagataWB import verify
+    from NagataWB.verification import verify
     face = Part.makeTorus(10, 2).toNurbs().Faces[0]
     model = torus_quad_model(face)
     fast = FaceReference(face)

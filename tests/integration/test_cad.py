@@ -8,7 +8,8 @@ import pytest
 from conftest import SHARED_CAD
 from fc import FreeCAD, Part, Vector
 
-from NagataWB import cad, models
+from NagataWB.cadinput import cad
+from NagataWB import models
 from NagataWB.errors import InputError
 
 FACE_COUNTS = {"occt_screw.step": 10, "caxif_xr2-ct-214_l-bracket.stp": 16,

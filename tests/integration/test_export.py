@@ -12,7 +12,7 @@ import pytest
 from core import convert
 from core.model import ContactModel, loads
 from core.nagata import QuadPatches, TriPatches, tangent_edge_c
-from NagataWB import export, output
+from NagataWB.exporters import export, output
 from NagataWB.exporters import bezier_text, common
 
 RNG = np.random.default_rng(20261213)

@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
 """Real gmsh (in its worker process) and real FreeCAD: conformity, counts, orientation and
-(u, v) of NagataWB.mesher on generated solids and on files of shared/cad."""
+(u, v) of NagataWB.meshing.mesher on generated solids and on files of shared/cad."""
 import math
 import os
 import time
@@ -13,7 +13,7 @@ from conftest import SHARED_CAD
 FreeCAD = pytest.importorskip("FreeCAD")
 import Part  # noqa: E402  (FreeCAD must come first)
 
-from NagataWB import mesher  # noqa: E402
+from NagataWB.meshing import mesher  # noqa: E402
 from NagataWB.errors import InputError, MeshError  # noqa: E402
 
 
@@ -410,7 +410,7 @@ out = open(os.environ["NAGATA_OUT"], "w")
 rc = 1
 try:
     import FreeCAD, Part
-    from NagataWB import mesher
+    from NagataWB.meshing import mesher
     from NagataWB.errors import MeshError
     box = Part.makeBox(1, 2, 3)
     r = mesher.mesh_shape(box, {i: {"structured": True, "quads": True} for i in range(1, 7)},
@@ -533,7 +533,7 @@ def test_free_edges_are_left_alone():
 def test_cusp_corners_are_found_and_their_spacings_matched():
     """gmsh_t20_data.step: a hexagonal prism chamfered by a cone; each of the 6 lune faces
     has two corners where its arc and its side leave tangentially."""
-    from NagataWB import cad
+    from NagataWB.cadinput import cad
     shape = cad.prepare_shape(cad.read_shape(os.path.join(SHARED_CAD, "gmsh_t20_data.step")))[0]
     corners = mesher.cusp_corners(shape)
     assert len(corners) == 12

@@ -15,9 +15,10 @@ from fc import FreeCAD, Part  # noqa: F401  (FreeCAD before Part)
 
 from core import model as native
 from core.errors import measure
-from NagataWB import models, pipeline, recognize
+from NagataWB import models, pipeline
+from NagataWB.cadinput import recognize
 from NagataWB.errors import InputError, MeshError
-from NagataWB.verify import edge_gaps
+from NagataWB.verification.verify import edge_gaps
 
 DEFAULT = pipeline.Options()
 
@@ -111,7 +112,7 @@ def test_shared_cad_files(name):
         kinds[f["type"]] = kinds.get(f["type"], 0) + 1
     assert kinds == expected
     assert result.exit_code == 0, [(f["index"], f["measured"]) for f in result.report["faces"] if f["status"] != "ok"]
-    from NagataWB import cad
+    from NagataWB.cadinput import cad
     _check_model(result, cad.prepare_shape(cad.read_shape(path))[0], options)
 
 
@@ -120,7 +121,8 @@ def test_cusp_corners_get_collapsed_elements():
     faces have cusp corners (arc and side leave tangentially).  Each cusp is the collapsed
     side of a quad [P, B, C, P], whose side B-C across the lune is straight (the face
     meets the defaults: test_shared_cad_files)."""
-    from NagataWB import cad, mesher
+    from NagataWB.cadinput import cad
+    from NagataWB.meshing import mesher
     path = os.path.join(SHARED_CAD, "gmsh_t20_data.step")
     shape, face_map, _ = cad.prepare_shape(cad.read_shape(path))
     corners = mesher.cusp_corners(shape)
@@ -140,7 +142,7 @@ def test_cusp_corners_get_collapsed_elements():
 
 def test_generated_cusp_faces_meet_the_defaults():
     """Cusp corners on a generated model (a chamfered hexagon, like gmsh_t20_data.step's)."""
-    from NagataWB import mesher
+    from NagataWB.meshing import mesher
     shape = models.chamfered_hex_nut()
     corners = mesher.cusp_corners(shape)
     assert len(corners) == 12      # two per hexagon corner

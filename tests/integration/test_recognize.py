@@ -12,8 +12,9 @@ from conftest import SHARED_CAD
 from fc import Part, Vector
 
 from core import surfaces as S
-from NagataWB import cad, models
-from NagataWB.recognize import KINDS, classify_shape, recognize, summary
+from NagataWB.cadinput import cad
+from NagataWB import models
+from NagataWB.cadinput.recognize import KINDS, classify_shape, recognize, summary
 
 PI = math.pi
 REL = 1e-9

@@ -1,5 +1,5 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""The sample tools (NagataWB/samples.py, resources/samples) and the demo script."""
+"""The sample tools (NagataWB/objects/samples.py, resources/samples) and the demo script."""
 import math
 import os
 import subprocess
@@ -7,7 +7,7 @@ import subprocess
 import pytest
 
 from fc import FreeCAD, Part
-from NagataWB import samples
+from NagataWB.objects import samples
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
 SAMPLES = os.path.join(ROOT, "resources", "samples")
@@ -85,9 +85,9 @@ def _close(a, b, tol=1e-4):
 def test_committed_step_files_match_the_builder(built):
     for name, shell in built.items():
         path = os.path.join(SAMPLES, name + ".step")
-        assert os.path.isfile(path), "%s missing: run /usr/bin/python3 -m NagataWB.samples" % path
+        assert os.path.isfile(path), "%s missing: run /usr/bin/python3 -m NagataWB.objects.samples" % path
         now, committed = samples.describe(shell), samples.describe(Part.read(path))
-        hint = "%s is out of date: run /usr/bin/python3 -m NagataWB.samples --out resources/samples" % path
+        hint = "%s is out of date: run /usr/bin/python3 -m NagataWB.objects.samples --out resources/samples" % path
         assert committed["faces"] == now["faces"] and committed["types"] == now["types"], hint
         assert _close(committed["bbox"], now["bbox"]), hint
         assert math.isclose(committed["area"], now["area"], rel_tol=1e-6), hint
@@ -138,7 +138,7 @@ def test_demo_converts_one_sample_into_every_format(tmp_path):
     rows = [line for line in run.stdout.splitlines() if line.startswith("| bending_punch.step |")]
     assert len(rows) == 1 and rows[0].rstrip().endswith("| ok |"), run.stdout
     written = sorted(p.name for p in out.iterdir())
-    from NagataWB import export
+    from NagataWB.exporters import export
     assert len(export.FORMATS) == 10
     for suffix in [f.extensions[0] for f in export.FORMATS.values()] + [".report.md", ".report.json"]:
         assert "bending_punch" + suffix in written, (suffix, written)

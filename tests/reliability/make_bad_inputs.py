@@ -60,7 +60,7 @@ class Entry:
 
 
 def _part():
-    from NagataWB.cad import import_freecad
+    from NagataWB.cadinput.cad import import_freecad
     return import_freecad()
 
 

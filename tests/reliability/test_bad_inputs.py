@@ -134,7 +134,8 @@ def test_api_raises_the_same_message(name, corpus, cli_runs):
 
 
 def test_api_unknown_format(tmp_path):
-    from NagataWB import export, models
+    from NagataWB.exporters import export
+    from NagataWB import models
     from NagataWB.errors import InputError
     from NagataWB.pipeline import Options, convert
     model = convert(models.cone_frustum(), Options(radial_percent=0.5, normal_deg=2.0)).model
@@ -168,7 +169,7 @@ def _gui_settings(name, entry):
 
 def test_document_object_error_states(corpus, tmp_path):
     import FreeCAD
-    import NagataWB.feature as nf
+    import NagataWB.objects.feature as nf
     doc = FreeCAD.newDocument("NagataReliability")
     try:
         objects = {}

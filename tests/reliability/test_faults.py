@@ -298,7 +298,7 @@ def test_killed_while_writing_leaves_only_complete_files(samples, tmp_path):
 
 
 def test_stale_part_folders_of_dead_writers_are_removed(tmp_path):
-    from NagataWB import output
+    from NagataWB.exporters import output
     dead = subprocess.Popen(["true"])
     dead.wait()
     stale = tmp_path / (".model.json.%d.abc.part" % dead.pid)

@@ -62,7 +62,8 @@ def _centres(model, rng):
                                                    for s, t in CASES])
 def test_random_solid(seed, tol):
     import FreeCAD
-    from NagataWB import models, recognize
+    from NagataWB import models
+    from NagataWB.cadinput import recognize
     from NagataWB.pipeline import Options, convert
     from core import model as native
 

@@ -5,8 +5,8 @@ import random
 
 import pytest
 
-from NagataWB import meshplan
-from NagataWB.meshplan import PlanError, check_counts, plan_edge_counts
+from NagataWB.meshing import meshplan
+from NagataWB.meshing.meshplan import PlanError, check_counts, plan_edge_counts
 
 
 def quad(index, edges, structured=True, **kw):

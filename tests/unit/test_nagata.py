@@ -485,6 +485,7 @@ def test_empty_sets_and_subsets():
     rng = np.random.default_rng(27)
     p = random_tris(rng, 10)
     sub = p.subset(slice(2, 5))
-    np.testing.assert_array_equal(sub.evaluate(np.array([0.5]), np.array([0.25])),
-                                  p.evaluate(np.array([0.5]), np.array([0.25]))[2:5])
+    # (equal to rounding: BLAS may block a subset's products differently)
+    np.testing.assert_allclose(sub.evaluate(np.array([0.5]), np.array([0.25])),
+                               p.evaluate(np.array([0.5]), np.array([0.25]))[2:5], rtol=0, atol=1e-13)
     assert sub.normals.shape == (3, 3, 3)

@@ -9,7 +9,7 @@ import tempfile
 
 import pytest
 
-from NagataWB import output
+from NagataWB.exporters import output
 from NagataWB.errors import InputError, NagataError
 
 ROOT = os.path.dirname(os.path.dirname(os.path.dirname(os.path.abspath(__file__))))
@@ -107,7 +107,7 @@ sys.path.insert(0, sys.argv[1])
 if os.geteuid() == 0:
     os.setgid(65534)
     os.setuid(65534)        # root ignores permission bits: drop to nobody
-from NagataWB import output
+from NagataWB.exporters import output
 try:
     output.write_text(os.path.join(sys.argv[2], "out.inp"), "*NODE\n")
 except output.OutputError as exc:

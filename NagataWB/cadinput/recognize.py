@@ -18,7 +18,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from core import surfaces as S
-from NagataWB.cad import import_freecad
+from NagataWB.cadinput.cad import import_freecad
 
 KINDS = ("plane", "cylinder", "cone", "sphere", "torus", "freeform")
 TWO_PI = 2.0 * math.pi

@@ -5,7 +5,7 @@
     write_all(model, outdir, stem, formats, force=False) -> [paths]
     FORMATS: {name: Format(name, extensions, description, ...)}
 
-Every file is written atomically through NagataWB.output (nothing partial is ever left,
+Every file is written atomically through NagataWB.exporters.output (nothing partial is ever left,
 an existing file is kept unless force=True).  Formats and their conventions are described
 in docs/formats.md.  gmsh (msh) is imported only when used; no exporter needs FreeCAD
 (the STEP and IGES files are re-imported in FreeCAD by the tests)."""
@@ -15,8 +15,8 @@ from typing import Callable, Tuple
 
 from core import model as native
 
-from . import output
-from .errors import InputError
+from NagataWB.exporters import output
+from NagataWB.errors import InputError
 
 
 @dataclass(frozen=True)
@@ -45,41 +45,41 @@ def _json(model):
 
 
 def _msh(model, tmp, binary=False):
-    from .exporters import gmsh_msh
+    from NagataWB.exporters import gmsh_msh
     gmsh_msh.write(model, tmp, binary=binary)
 
 
 def _vtu(model):
-    from .exporters import vtu
+    from NagataWB.exporters import vtu
     return vtu.to_text(model)
 
 
 def _inp(exact):
     def render(model, thickness=None, material=None):
-        from .exporters import abaqus
+        from NagataWB.exporters import abaqus
         return abaqus.to_text(model, exact=exact, thickness=thickness, material=material)
     return render
 
 
 def _k(exact):
     def render(model, thickness=None, material=None):
-        from .exporters import lsdyna
+        from NagataWB.exporters import lsdyna
         return lsdyna.to_text(model, exact=exact, thickness=thickness, material=material)
     return render
 
 
 def _bez(model):
-    from .exporters import bezier_text
+    from NagataWB.exporters import bezier_text
     return bezier_text.to_text(model)
 
 
 def _step(model, path, force=False):
-    from .exporters import step
+    from NagataWB.exporters import step
     return output.write_text(path, step.to_text(model, os.path.basename(os.fspath(path))), force=force)
 
 
 def _iges(model, path, force=False):
-    from .exporters import iges
+    from NagataWB.exporters import iges
     return output.write_text(path, iges.to_text(model, os.path.basename(os.fspath(path))), force=force)
 
 

@@ -24,7 +24,7 @@ import os
 import shutil
 import tempfile
 
-from .errors import InputError, NagataError
+from NagataWB.errors import InputError, NagataError
 
 
 class OutputExists(InputError):

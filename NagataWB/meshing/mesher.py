@@ -35,8 +35,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from . import meshplan
-from .errors import FoldedGrid, InputError, MeshError
+from NagataWB.meshing import meshplan
+from NagataWB.errors import FoldedGrid, InputError, MeshError
 
 POLL_S = 0.2     # how often a running mesher checks for the caller's cancel
 WORKER = os.path.join(os.path.dirname(os.path.abspath(__file__)), "mesh_worker.py")

@@ -14,7 +14,7 @@ from scipy.spatial import cKDTree
 from core.errors import measure
 from core.nagata import QUAD_EDGES, TRI_EDGES
 from core.surfaces import angle_deg
-from NagataWB import bspline
+from NagataWB.verification import bspline
 
 # free-form faces on FreeCAD's path (not B-spline/Bezier) are measured one point at a
 # time: a coarser search, one start per patch.  Vectorised faces (FaceReference.vectorised)
@@ -29,7 +29,7 @@ class FaceReference:
 
     Projection by Gauss-Newton on the face's surface from the nearest point of a sample
     grid over the face's parameter box, clamped to that box.  B-spline and Bezier
-    surfaces (most free-form CAD faces) are evaluated with numpy (NagataWB.bspline): the
+    surfaces (most free-form CAD faces) are evaluated with numpy (NagataWB.verification.bspline): the
     whole array of points is projected at once, and the radius of curvature is the one
     at each point's own foot.  Other surfaces (offset, revolved free-form curves, ...) go
     through FreeCAD one point at a time: OCC's own Surface.parameter() costs about 2 ms
