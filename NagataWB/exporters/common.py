@@ -9,6 +9,7 @@ import numpy as np
 
 from core import convert
 from core.model import ContactModel
+from NagataWB.errors import InputError
 
 KIND_CODE = {"tri": 0, "quad": 1}
 CORNERS = {"tri": 3, "quad": 4}
@@ -18,6 +19,40 @@ MID_EDGES = {"tri": ((0, 1), (1, 2), (2, 0)), "quad": ((0, 1), (1, 2), (2, 3), (
 MID_UV = {"tri": (np.array([0.5, 1.0, 0.5]), np.array([0.0, 0.5, 0.5])),
           "quad": (np.array([0.5, 1.0, 0.5, 0.0]), np.array([0.0, 0.5, 1.0, 0.5]))}
 
+# Real numbers of the FE decks (Abaqus, CalculiX): 14 significant digits in at most 20
+# characters, the field width both read (ccx cuts a number after 20 characters, Abaqus
+# allows 20); the exponent must keep two digits, see fe_reals.
+FE_REAL = "%.13e"
+# largest node or element number of the FE decks (32-bit integers in Abaqus and ccx)
+FE_MAX_ID = 2 ** 31 - 1
+
+
+def fe_reals(values, what="value"):
+    """values as floats that FE_REAL prints in 20 characters: magnitudes below 1e-99 (far
+    below any length, normal or material constant) become 0, and a magnitude of 1e100 or
+    more, or a non-finite value, is refused (it would need a three-digit exponent)."""
+    v = np.array(values, dtype=float)
+    if not np.all(np.isfinite(v)) or (v.size and np.abs(v).max() >= 1e100):
+        raise InputError("FE export: %s %r cannot be written in 20 characters" % (what, float(np.abs(v).max())))
+    v[np.abs(v) < 1e-99] = 0.0
+    return v
+
+
+def first_id(value, what):
+    """A first node or element number: a positive integer (1 if None)."""
+    if value is None:
+        return 1
+    if isinstance(value, (bool, np.bool_)) or not isinstance(value, (int, np.integer)) or value < 1:
+        raise InputError("%s must be a positive integer, got %r" % (what, value))
+    return int(value)
+
+
+def id_range(first, count, what, limit=FE_MAX_ID):
+    """Numbers first .. first + count - 1, refused if the last exceeds limit."""
+    if first + count - 1 > limit:
+        raise InputError("%s: numbers %d to %d exceed the format's largest number %d"
+                         % (what, first, first + count - 1, limit))
+    return np.arange(count, dtype=np.int64) + first
 
 
 def file_stamp():

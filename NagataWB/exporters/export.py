@@ -55,16 +55,24 @@ def _vtu(model):
 
 
 def _inp(exact):
-    def render(model, thickness=None, material=None):
+    def render(model, thickness=None, material=None, first_node=None, first_element=None):
         from NagataWB.exporters import abaqus
-        return abaqus.to_text(model, exact=exact, thickness=thickness, material=material)
+        return abaqus.to_text(model, exact=exact, thickness=thickness, material=material,
+                              first_node=first_node, first_element=first_element)
     return render
 
 
+def _ccx(model, thickness=None, material=None, first_node=None, first_element=None):
+    from NagataWB.exporters import calculix
+    return calculix.to_text(model, thickness=thickness, material=material,
+                            first_node=first_node, first_element=first_element)
+
+
 def _k(exact):
-    def render(model, thickness=None, material=None):
+    def render(model, thickness=None, material=None, first_node=None, first_element=None):
         from NagataWB.exporters import lsdyna
-        return lsdyna.to_text(model, exact=exact, thickness=thickness, material=material)
+        return lsdyna.to_text(model, exact=exact, thickness=thickness, material=material,
+                              first_node=first_node, first_element=first_element)
     return render
 
 
@@ -89,6 +97,7 @@ FORMATS = {f.name: f for f in (
     Format("vtu", (".vtu",), "VTK XML for ParaView, quadratic cells, normals, errors", _text(_vtu)),
     Format("inp", (".inp",), "Abaqus, flat rigid R3D4/R3D3 with *NORMAL", _text(_inp(False))),
     Format("inp-exact", (".exact.inp",), "Abaqus, exact S8R/STRI65 shells in a rigid body", _text(_inp(True))),
+    Format("ccx", (".ccx.inp",), "CalculiX, exact S8R/S6 shells in a rigid body, for *INCLUDE", _text(_ccx)),
     Format("k", (".k",), "LS-DYNA keyword, exact 8-node/6-node rigid shells", _text(_k(True))),
     Format("k-flat", (".flat.k",), "LS-DYNA keyword, flat 4-node rigid shells", _text(_k(False))),
     Format("bez", (".bez",), "Plain-text degree-2 Bezier control nets", _text(_bez)),

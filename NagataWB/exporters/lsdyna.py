@@ -15,10 +15,11 @@ one rigid body (the first part) with *CONSTRAINED_RIGID_BODIES."""
 import numpy as np
 
 from NagataWB.errors import InputError
-from NagataWB.exporters.common import PatchOrder, QuadraticMesh, format_mixed, format_rows
+from NagataWB.exporters.common import PatchOrder, QuadraticMesh, first_id, format_mixed, format_rows, id_range
 
 ELFORM = {"tri": 24, "quad": 23}
 ELFORM_FLAT = 2
+I8_MAX = 99999999   # node and element numbers are I8 fields
 DEFAULT_MATERIAL = {"mm": (7.85e-9, 210000.0, 0.3), "m": (7850.0, 2.1e11, 0.3)}
 
 
@@ -44,7 +45,7 @@ def _card10(*fields):
     return "".join(out) + "\n"
 
 
-def to_text(model, exact=True, thickness=None, material=None):
+def to_text(model, exact=True, thickness=None, material=None, first_node=None, first_element=None):
     order = PatchOrder(model)
     if exact:
         mesh = QuadraticMesh(model)
@@ -52,6 +53,8 @@ def to_text(model, exact=True, thickness=None, material=None):
     else:
         points = model.nodes
         conn = {k: model.blocks[k]["conn"] for k in ("tri", "quad")}
+    ids = id_range(first_id(first_node, "first node number"), len(points), "LS-DYNA node", I8_MAX)
+    eids = id_range(first_id(first_element, "first element number"), len(order), "LS-DYNA element", I8_MAX)
     size = float(np.linalg.norm(np.ptp(points, axis=0))) if len(points) else 1.0
     t = thickness if thickness is not None else 1e-3 * (size or 1.0)
     rho, e_mod, nu = material or DEFAULT_MATERIAL.get(model.length_unit, DEFAULT_MATERIAL["mm"])
@@ -60,7 +63,6 @@ def to_text(model, exact=True, thickness=None, material=None):
            % (model.patch_count(), model.length_unit, "quadratic shells (exact)" if exact else "4-node shells (flat)")]
     fmt = fixed_width(points) if len(points) else "%16.8f"
     out.append("*NODE\n$#   nid               x               y               z      tc      rc\n")
-    ids = np.arange(len(points)) + 1
     rows = np.column_stack([ids, points, np.zeros((len(points), 2))])
     out.append(format_rows("%8d" + fmt * 3 + "%8d%8d\n", rows))
     # sections: exact -> one per kind (its ELFORM), flat -> one
@@ -82,8 +84,8 @@ def to_text(model, exact=True, thickness=None, material=None):
         out.append("*PART\nface_%d_%s\n$#     pid     secid       mid\n" % (f, kind) + _card10(pid, sections[kind], 1))
     out.append("*ELEMENT_SHELL\n$#   eid     pid      n1      n2      n3      n4      n5      n6      n7      n8\n")
     for start, stop, kind, f in runs:
-        c = conn[kind][order.local[start:stop]] + 1
-        eid = np.arange(start, stop) + 1
+        c = ids[conn[kind][order.local[start:stop]]]
+        eid = eids[start:stop]
         pid = np.full(len(c), pid_of[(f, kind)])
         if kind == "tri":
             if exact:

@@ -426,39 +426,81 @@ def _meshio_with_rigid_types(meshio):
     return meshio
 
 
-@pytest.mark.parametrize("fmt", ["inp", "inp-exact"])
-def test_abaqus_blocks_nodes_normals(model, fmt, tmp_path):
+def _meshio_with_ccx_types(meshio):
+    # nor S6, the 6-node shell of CalculiX (the reader itself is unchanged)
+    from meshio.abaqus import _abaqus
+    _abaqus.abaqus_to_meshio_type.setdefault("S6", "triangle6")
+    return meshio
+
+
+def assert_fe_reals(got, want):
+    """Numbers of an FE deck: 14 significant digits (common.FE_REAL), below 1e-99 zero."""
+    want = np.where(np.abs(want) < 1e-99, 0.0, want)
+    np.testing.assert_allclose(got, want, rtol=6e-14, atol=0)
+
+
+def assert_fields_fit(text, width=20):
+    """Every comma-separated field of every keyword data line within width characters
+    (ccx cuts numbers there, Abaqus allows no more)."""
+    keyword = None
+    for line in text.splitlines():
+        assert len(line) <= 256
+        if line.startswith("*"):
+            keyword = keyword if line.startswith("**") else line.split(",")[0].upper()
+            continue
+        if keyword == "*HEADING":   # free text
+            continue
+        for f in line.split(","):
+            assert len(f.strip()) <= width, line
+
+
+DECKS = {"inp": (False, {"tri": "R3D3", "quad": "R3D4"}),
+         "inp-exact": (True, {"tri": "STRI65", "quad": "S8R"}),
+         "ccx": (True, {"tri": "S6", "quad": "S8R"})}
+
+
+@pytest.mark.parametrize("first", [(None, None), (1001, 501)], ids=["from1", "offset"])
+@pytest.mark.parametrize("fmt", sorted(DECKS))
+def test_abaqus_blocks_nodes_normals(model, fmt, first, tmp_path):
     import meshio
-    _meshio_with_rigid_types(meshio)
-    exact = fmt == "inp-exact"
-    path = export.export(model, fmt, tmp_path / ("m" + export.FORMATS[fmt].extensions[0]))
+    _meshio_with_ccx_types(_meshio_with_rigid_types(meshio))
+    exact, types = DECKS[fmt]
+    ccx = fmt == "ccx"
+    n0, e0 = (first[0] or 1), (first[1] or 1)
+    path = export.export(model, fmt, tmp_path / ("m" + export.FORMATS[fmt].extensions[0]),
+                         first_node=first[0], first_element=first[1])
     text = open(path).read()
+    assert_fields_fit(text)
     blocks = parse_inp(text)
     keywords = [b[0] for b in blocks]
+    # the CalculiX deck is for *INCLUDE: model data only
+    assert ("HEADING" in keywords) != ccx and "STEP" not in keywords and "BOUNDARY" not in keywords
     plist = patch_list(model)
     points = common.QuadraticMesh(model).points if exact else model.nodes
     conn = common.QuadraticMesh(model).conn if exact else {k: model.blocks[k]["conn"] for k in ("tri", "quad")}
-    # nodes: exact doubles, then the reference node
+    # nodes: the points, then the reference node (and the rotation node of ccx)
+    extra = 2 if ccx else 1
     node_blocks = [b for b in blocks if b[0] == "NODE"]
     assert len(node_blocks) == 1 and node_blocks[0][1] == {}
     nodes = np.array([[float(x) for x in row[1:]] for row in node_blocks[0][2]])
-    np.testing.assert_array_equal(nodes[:-1], points)
-    assert [int(r[0]) for r in node_blocks[0][2]] == list(range(1, len(points) + 2))
-    ref = len(points) + 1
+    assert_fe_reals(nodes[:-extra], points)
+    assert [int(r[0]) for r in node_blocks[0][2]] == list(range(n0, n0 + len(points) + extra))
+    ref, rot = n0 + len(points), n0 + len(points) + 1
     nsets = [b for b in blocks if b[0] == "NSET"]
-    assert [(b[1], b[2]) for b in nsets] == [({"NSET": "TOOL_REF"}, [[str(ref)]])]
-    np.testing.assert_array_equal(nodes[-1], 0.5 * (points.min(axis=0) + points.max(axis=0)))
+    want_sets = [({"NSET": "TOOL_REF"}, [[str(ref)]])] + ([({"NSET": "TOOL_ROT"}, [[str(rot)]])] if ccx else [])
+    assert [(b[1], b[2]) for b in nsets] == want_sets
+    for row in nodes[len(points):]:
+        assert_fe_reals(row, 0.5 * (points.min(axis=0) + points.max(axis=0)))
     # elements: ids in patch order, one block per element type
-    types = {"tri": "STRI65" if exact else "R3D3", "quad": "S8R" if exact else "R3D4"}
     elem = {}
     for kw, params, rows in blocks:
         if kw == "ELEMENT":
             kind = {v: k for k, v in types.items()}[params["TYPE"]]
             for r in rows:
                 elem[int(r[0])] = (kind, [int(x) for x in r[1:]])
-    assert sorted(elem) == list(range(1, len(plist) + 1))
+    assert sorted(elem) == list(range(e0, e0 + len(plist)))
     for p, (kind, i, _) in enumerate(plist):
-        assert elem[p + 1] == (kind, (conn[kind][i] + 1).tolist())
+        assert elem[e0 + p] == (kind, (conn[kind][i] + n0).tolist())
     # element sets per face, the TOOL set, rigid body, surface
     sets = {b[1]["ELSET"]: b for b in blocks if b[0] == "ELSET"}
     faces = sorted({f for _, _, f in plist})
@@ -466,35 +508,41 @@ def test_abaqus_blocks_nodes_normals(model, fmt, tmp_path):
         kw, params, rows = sets["FACE_%d" % f]
         assert "GENERATE" in params
         a, b, step = (int(x) for x in rows[0])
-        assert [plist[e - 1][2] for e in range(a, b + 1, step)] == [f] * sum(1 for q in plist if q[2] == f)
+        assert [plist[e - e0][2] for e in range(a, b + 1, step)] == [f] * sum(1 for q in plist if q[2] == f)
     assert [x for row in sets["TOOL"][2] for x in row] == ["FACE_%d" % f for f in faces]
     rigid = [b for b in blocks if b[0] == "RIGID BODY"]
-    assert len(rigid) == 1 and rigid[0][1] == {"REF NODE": str(ref), "ELSET": "TOOL"}
+    want = {"REF NODE": str(ref), "ELSET": "TOOL"}
+    if ccx:
+        want["ROT NODE"] = str(rot)
+    assert len(rigid) == 1 and rigid[0][1] == want
     surf = [b for b in blocks if b[0] == "SURFACE"]
     assert surf[0][1] == {"TYPE": "ELEMENT", "NAME": "TOOL_SURFACE"}
     assert surf[0][2] == [["FACE_%d" % f, "SPOS"] for f in faces]
     if exact:
         assert keywords.index("SHELL SECTION") < keywords.index("RIGID BODY")
         assert sets and [b for b in blocks if b[0] == "MATERIAL"]
+        section = [b for b in blocks if b[0] == "SHELL SECTION"][0]
+        assert float(section[2][0][0]) == pytest.approx(1e-3 * np.linalg.norm(np.ptp(points, axis=0)), rel=1e-13)
     # normals: every element node has one; corners carry the model's corner normal
     normal_blocks = [b for b in blocks if b[0] == "NORMAL"]
-    assert len(normal_blocks) == 1 and normal_blocks[0][1] == {"TYPE": "ELEMENT"}
+    assert len(normal_blocks) == 1 and normal_blocks[0][1] == ({} if ccx else {"TYPE": "ELEMENT"})
     normals = {(int(r[0]), int(r[1])): np.array([float(x) for x in r[2:]]) for r in normal_blocks[0][2]}
     assert len(normals) == sum(len(elem[e][1]) for e in elem)
     for p, (kind, i, _) in enumerate(plist):
-        ids = elem[p + 1][1]
+        ids = elem[e0 + p][1]
         k = common.CORNERS[kind]
-        got = np.array([normals[(p + 1, n)] for n in ids[:k]])
-        np.testing.assert_array_equal(got, model.blocks[kind]["normals"][i])
+        got = np.array([normals[(e0 + p, n)] for n in ids[:k]])
+        assert_fe_reals(got, model.blocks[kind]["normals"][i])
         if exact:   # mid-edge nodes: the patch's own normal there
             u, v = common.MID_UV[kind]
             n_mid = model.patches(kind).evaluate(u, v, derivatives=True)[3][i]
-            got = np.array([normals[(p + 1, n)] for n in ids[k:]])
-            np.testing.assert_allclose(got, n_mid, rtol=0, atol=1e-15)
+            got = np.array([normals[(e0 + p, n)] for n in ids[k:]])
+            np.testing.assert_allclose(got, n_mid, rtol=0, atol=1e-13)
     # meshio reads the mesh part independently (it keeps no element ids: its blocks are
-    # the *ELEMENT blocks in file order, whose id columns the parser above read)
+    # the *ELEMENT blocks in file order, whose id columns the parser above read; its
+    # points are in file order, numbered from n0)
     mesh = meshio.read(path, file_format="abaqus")
-    np.testing.assert_array_equal(mesh.points[:len(points)], points)
+    assert_fe_reals(mesh.points[:len(points)], points)
     element_blocks = [rows for kw, _, rows in blocks if kw == "ELEMENT"]
     assert len(mesh.cells) == len(element_blocks)
     name = {"triangle": "tri", "quad": "quad", "triangle6": "tri", "quad8": "quad"}
@@ -503,12 +551,31 @@ def test_abaqus_blocks_nodes_normals(model, fmt, tmp_path):
         assert len(block.data) == len(rows)
         for ids, r in zip(block.data, rows):
             by_id[int(r[0])] = (name[block.type], ids)
-    read = [by_id[p + 1] for p in range(len(plist))]
+    read = [by_id[e0 + p] for p in range(len(plist))]
     for (kind, i, _), (rkind, ids) in zip(plist, read):
         assert rkind == kind
-        np.testing.assert_array_equal(mesh.points[ids], points[conn[kind][i]])
+        assert_fe_reals(mesh.points[ids], points[conn[kind][i]])
     if exact:
         check_quadratic_elements(model, read, mesh.points)
+
+
+@pytest.mark.parametrize("fmt", ["inp", "inp-exact", "ccx", "k", "k-flat"])
+@pytest.mark.parametrize("bad", [0, -3, 2.5, "7", True])
+def test_first_numbers_must_be_positive_integers(fmt, bad, tmp_path):
+    for key in ("first_node", "first_element"):
+        target = tmp_path / ("m" + export.FORMATS[fmt].extensions[0])
+        with pytest.raises(export.InputError, match="must be a positive integer"):
+            export.export(cylinder_model(), fmt, target, **{key: bad})
+        assert not target.exists()
+
+
+def test_numbers_too_large_for_the_deck_are_refused(tmp_path):
+    target = tmp_path / "m.ccx.inp"
+    with pytest.raises(export.InputError, match="exceed"):
+        export.export(cylinder_model(), "ccx", target, first_node=2 ** 31 - 5)
+    with pytest.raises(export.InputError, match="exceed"):
+        export.export(cylinder_model(), "k", tmp_path / "m.k", first_element=99999999)
+    assert not target.exists()
 
 
 # ------------------------------------------------------------------ LS-DYNA

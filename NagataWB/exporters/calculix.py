@@ -1,0 +1,44 @@
+# SPDX-License-Identifier: LGPL-2.1-or-later
+"""CalculiX (ccx 2.20) deck "ccx", to be read through *INCLUDE, INPUT=<stem>.ccx.inp in a
+user's job: model data only (no *HEADING, no *STEP, no *BOUNDARY).
+
+The exact Nagata patches as ccx quadratic shells, S8R for quads (QUAD8) and S6 for
+triangles (TRI6), on the mid-edge nodes of common.QuadraticMesh, so every element is its
+patch; the patch normal at every element node as *NORMAL lines (element, node, nx, ny,
+nz); element sets FACE_<n> per CAD face and TOOL of all; a shell section of thickness t
+(default 1e-3 of the bounding-box diagonal) with OFFSET=0.5 so the node surface, the exact
+geometry, is the positive face of the shell (ccx expands shells to solids; without the
+offset the contact face would stand t/2 off the patches); material TOOL_MATERIAL (steel,
+only mass matters in a rigid body); *RIGID BODY on TOOL with the reference node (node set
+TOOL_REF, translations) and the rotation node (TOOL_ROT, rotations), the two last nodes,
+both at the centre of the bounding box; the contact surface TOOL_SURFACE on the SPOS face
+of every element, the side the contact normals point to.  Every real number is written
+by common.FE_REAL (14 significant digits in at most 20 characters: ccx cuts a number
+after 20)."""
+from NagataWB.exporters.abaqus import FE_REAL, Deck, _header, material_cards, thickness_of
+
+CCX_TYPE = {"tri": "S6", "quad": "S8R"}
+# OFFSET=0.5: the nodes lie on the top (SPOS) face of the expanded shell
+OFFSET = 0.5
+
+
+def to_text(model, thickness=None, material=None, first_node=None, first_element=None):
+    deck = Deck(model, True, CCX_TYPE, first_node, first_element, extra=2)
+    ref, rot = deck.extra
+    sets, names = deck.face_sets()
+    t = thickness_of(deck.points, thickness)
+    first_e, last_e = int(deck.element_ids[0]), int(deck.element_ids[-1])
+    out = [_header(model, "CalculiX S8R/S6 exact"),
+           "** model data for *INCLUDE: nodes %d..%d (TOOL_REF %d, TOOL_ROT %d), elements %d..%d,\n"
+           "** element sets FACE_<n> and TOOL, material TOOL_MATERIAL, surface TOOL_SURFACE (SPOS)\n"
+           % (deck.node_ids[0], deck.node_ids[-1], ref, rot, first_e, last_e),
+           deck.nodes(),
+           "*NSET, NSET=TOOL_REF\n%d\n*NSET, NSET=TOOL_ROT\n%d\n" % (ref, rot),
+           deck.elements(), sets,
+           "*NORMAL\n" + deck.normals(),
+           material_cards(model, "TOOL_MATERIAL", material),
+           "*SHELL SECTION, ELSET=TOOL, MATERIAL=TOOL_MATERIAL, OFFSET=%g\n%s\n" % (OFFSET, FE_REAL % t),
+           "*RIGID BODY, ELSET=TOOL, REF NODE=%d, ROT NODE=%d\n" % (ref, rot),
+           "*SURFACE, TYPE=ELEMENT, NAME=TOOL_SURFACE\n",
+           "".join("%s, SPOS\n" % n for n in names)]
+    return "".join(out)
