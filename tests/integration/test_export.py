@@ -487,7 +487,10 @@ def test_abaqus_blocks_nodes_normals(model, fmt, first, tmp_path):
     assert [int(r[0]) for r in node_blocks[0][2]] == list(range(n0, n0 + len(points) + extra))
     ref, rot = n0 + len(points), n0 + len(points) + 1
     nsets = [b for b in blocks if b[0] == "NSET"]
-    want_sets = [({"NSET": "TOOL_REF"}, [[str(ref)]])] + ([({"NSET": "TOOL_ROT"}, [[str(rot)]])] if ccx else [])
+    want_sets = [({"NSET": "TOOL_REF"}, [[str(ref)]])]
+    if ccx:   # every element node in TOOL_NODES, the rigid body's node set
+        want_sets = ([({"NSET": "TOOL_NODES", "GENERATE": ""}, [[str(n0), str(ref - 1), "1"]])] + want_sets
+                     + [({"NSET": "TOOL_ROT"}, [[str(rot)]])])
     assert [(b[1], b[2]) for b in nsets] == want_sets
     for row in nodes[len(points):]:
         assert_fe_reals(row, 0.5 * (points.min(axis=0) + points.max(axis=0)))
@@ -511,9 +514,7 @@ def test_abaqus_blocks_nodes_normals(model, fmt, first, tmp_path):
         assert [plist[e - e0][2] for e in range(a, b + 1, step)] == [f] * sum(1 for q in plist if q[2] == f)
     assert [x for row in sets["TOOL"][2] for x in row] == ["FACE_%d" % f for f in faces]
     rigid = [b for b in blocks if b[0] == "RIGID BODY"]
-    want = {"REF NODE": str(ref), "ELSET": "TOOL"}
-    if ccx:
-        want["ROT NODE"] = str(rot)
+    want = {"REF NODE": str(ref), "ROT NODE": str(rot), "NSET": "TOOL_NODES"} if ccx else {"REF NODE": str(ref), "ELSET": "TOOL"}
     assert len(rigid) == 1 and rigid[0][1] == want
     surf = [b for b in blocks if b[0] == "SURFACE"]
     assert surf[0][1] == {"TYPE": "ELEMENT", "NAME": "TOOL_SURFACE"}
