@@ -3,6 +3,7 @@
 
     nagata convert INPUT... -o OUTDIR [--radial PCT] [--normal DEG] [--distance LEN]
                    [--elements auto|quad|tri] [--formats json,msh,...] [--jobs N] [--force]
+                   [--first-node N] [--first-element N]
 
 Exit codes: 0 every face of every input meets the tolerance; 1 outputs written but some
 face misses it (the report says which); 2 bad input, option or output (one line on
@@ -32,6 +33,16 @@ def _positive(text):
         raise argparse.ArgumentTypeError("not a number: %r" % text)
     if not math.isfinite(v) or v <= 0:
         raise argparse.ArgumentTypeError("must be a positive finite number, got %r" % text)
+    return v
+
+
+def _first_number(text):
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError("not an integer: %r" % text)
+    if v < 1:
+        raise argparse.ArgumentTypeError("must be a positive integer, got %r" % text)
     return v
 
 
@@ -73,6 +84,10 @@ def build_parser():
     c.add_argument("--flip", action="store_true", help="contact on the other side of the faces")
     c.add_argument("--formats", type=_formats, default=["json"], metavar="LIST",
                    help="comma list of output formats (default json)")
+    c.add_argument("--first-node", type=_first_number, default=None, metavar="N",
+                   help="first node number of the FE decks (msh, inp, inp-exact, ccx, k, k-flat; default 1)")
+    c.add_argument("--first-element", type=_first_number, default=None, metavar="N",
+                   help="first element number of the FE decks (default 1)")
     c.add_argument("--max-patches", type=int, default=2_000_000, metavar="N",
                    help="refuse inputs that would need more patches (default 2000000)")
     c.add_argument("--mesh-timeout", type=_positive, default=600.0, metavar="S",
@@ -123,8 +138,10 @@ def convert_one(args, inp):
                 sys.stderr.write("[%3d%%] %s\n" % (round(100 * fraction), message))
                 sys.stderr.flush()
         result = convert(inp, options_from_args(args, progress))
+        numbers = {"first_node": getattr(args, "first_node", None), "first_element": getattr(args, "first_element", None)}
         for fmt in args.formats:
-            export.export(result.model, fmt, paths[fmt], force=args.force)
+            export.export(result.model, fmt, paths[fmt], force=args.force,
+                          **(numbers if fmt in export.NUMBERED else {}))
         output.write_text(paths["report.json"], report.to_json(result.report), force=args.force)
         output.write_text(paths["report.md"], report.to_markdown(result.report), force=args.force)
     except NagataError as exc:

@@ -18,7 +18,7 @@ first_node and first_element (default 1); every real number is written by common
 (14 significant digits in at most 20 characters, Abaqus's field limit)."""
 import numpy as np
 
-from NagataWB.exporters.common import (FE_REAL, MID_UV, PatchOrder, QuadraticMesh, fe_reals, first_id,
+from NagataWB.exporters.common import (FE_REAL, MID_EDGES, MID_UV, PatchOrder, QuadraticMesh, fe_reals, first_id,
                                        format_mixed, id_range)
 
 FLAT_TYPE = {"tri": "R3D3", "quad": "R3D4"}
@@ -41,6 +41,20 @@ def _name_list(names, per_line=16):
     return "".join(lines)
 
 
+def mid_normals(model, kind):
+    """(P, k, 3) patch normals at the mid-edge nodes; on the collapsed edge of a
+    degenerate quad [P, B, C, P] the patch has no normal (its derivatives vanish there):
+    the mean of the edge's corner normals stands in (ccx refuses a zero normal)."""
+    u, v = MID_UV[kind]
+    _, _, _, mid = model.patches(kind).evaluate(u, v, derivatives=True)
+    nrm = model.blocks[kind]["normals"]
+    pairs = np.array(MID_EDGES[kind])
+    mean = nrm[:, pairs[:, 0]] + nrm[:, pairs[:, 1]]
+    mean /= np.maximum(np.linalg.norm(mean, axis=-1, keepdims=True), 1e-300)
+    bad = ~(np.linalg.norm(mid, axis=-1) > 0.5)
+    return np.where(bad[..., None], mean, mid)
+
+
 class Deck:
     """The parts of an Abaqus-dialect deck of a model: nodes (points, then `extra` nodes at
     the centre of the bounding box: reference / rotation nodes), elements of the given
@@ -48,7 +62,8 @@ class Deck:
     and the per element-node normals; node numbers from first_node, elements from
     first_element."""
 
-    def __init__(self, model, exact, etype, first_node=None, first_element=None, extra=1):
+    def __init__(self, model, exact, etype, first_node=None, first_element=None, extra=1,
+                 distinct_corners=False):
         self.order = order = PatchOrder(model)
         if exact:
             mesh = QuadraticMesh(model)
@@ -56,12 +71,29 @@ class Deck:
         else:
             self.points = model.nodes
             self.conn = {k: model.blocks[k]["conn"] for k in ("tri", "quad")}
+        if distinct_corners:
+            self._distinct_corners()
         n0 = first_id(first_node, "first node number")
         e0 = first_id(first_element, "first element number")
         self.node_ids = id_range(n0, len(self.points) + extra, "node")
         self.element_ids = id_range(e0, len(order), "element")
         self.extra = [int(i) for i in self.node_ids[len(self.points):]]
         self.model, self.exact, self.etype = model, exact, etype
+
+    def _distinct_corners(self):
+        """A collapsed quad [P, B, C, P] gets a node of its own at P for its last
+        corner: ccx builds the shell normals of an element per node and stops on a node
+        that is twice in one element ("size of estimated shell normal ... smaller than
+        1.e-10").  The copy is tied to P by the rigid body of the tool."""
+        c = self.conn["quad"].copy()
+        copies = []
+        for j in (1, 2, 3):
+            dup = np.nonzero((c[:, j:j + 1] == c[:, :j]).any(axis=1))[0]
+            new = len(self.points) + sum(len(x) for x in copies) + np.arange(len(dup))
+            copies.append(self.points[c[dup, j]])
+            c[dup, j] = new
+        self.points = np.concatenate([self.points] + copies)
+        self.conn = dict(self.conn, quad=c)
 
     def nodes(self):
         # one *NODE block (readers such as meshio keep only the last one), the extra
@@ -103,9 +135,7 @@ class Deck:
                 continue
             nrm = self.model.blocks[kind]["normals"]
             if self.exact:
-                u, v = MID_UV[kind]
-                _, _, _, mid_n = self.model.patches(kind).evaluate(u, v, derivatives=True)
-                nrm = np.concatenate([nrm, mid_n], axis=1)
+                nrm = np.concatenate([nrm, mid_normals(self.model, kind)], axis=1)
             eid = self.element_ids[self.order.position[kind]]
             out.append(format_mixed("%d, %d, " + R3 + "\n",
                                     [np.repeat(eid, c.shape[1]), self.node_ids[c].ravel(),

@@ -29,7 +29,7 @@ OFFSET = 0.5
 
 
 def to_text(model, thickness=None, material=None, first_node=None, first_element=None):
-    deck = Deck(model, True, CCX_TYPE, first_node, first_element, extra=2)
+    deck = Deck(model, True, CCX_TYPE, first_node, first_element, extra=2, distinct_corners=True)
     ref, rot = deck.extra
     sets, names = deck.face_sets()
     t = thickness_of(deck.points, thickness)

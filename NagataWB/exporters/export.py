@@ -2,6 +2,8 @@
 """Export of a contact-surface model (core.model.ContactModel) to every supported format.
 
     export(model, fmt, path, force=False, **options) -> absolute path written
+        options of the FE decks (NUMBERED): first_node, first_element (positive ints),
+        thickness, material
     write_all(model, outdir, stem, formats, force=False) -> [paths]
     FORMATS: {name: Format(name, extensions, description, ...)}
 
@@ -44,9 +46,9 @@ def _json(model):
     return native.dumps(model)
 
 
-def _msh(model, tmp, binary=False):
+def _msh(model, tmp, binary=False, first_node=None, first_element=None):
     from NagataWB.exporters import gmsh_msh
-    gmsh_msh.write(model, tmp, binary=binary)
+    gmsh_msh.write(model, tmp, binary=binary, first_node=first_node, first_element=first_element)
 
 
 def _vtu(model):
@@ -106,6 +108,10 @@ FORMATS = {f.name: f for f in (
 )}
 
 
+# the formats whose node and element numbers start at first_node / first_element
+NUMBERED = ("msh", "inp", "inp-exact", "ccx", "k", "k-flat")
+
+
 def _format(fmt):
     spec = FORMATS.get(str(fmt).lower())
     if spec is None:
@@ -126,12 +132,15 @@ def path_for(outdir, stem, fmt):
     return os.path.join(os.fspath(outdir), stem + _format(fmt).extensions[0])
 
 
-def write_all(model, outdir, stem, formats, force=False):
+def write_all(model, outdir, stem, formats, force=False, first_node=None, first_element=None):
     """Write several formats as outdir/stem + extension; every target is checked before
-    the first is written, so an existing file stops the whole set, not half of it."""
+    the first is written, so an existing file stops the whole set, not half of it.  The
+    NUMBERED formats number from first_node / first_element."""
     paths = [path_for(outdir, stem, f) for f in formats]
     if len(set(paths)) != len(paths):
         raise InputError("%s: the formats %s repeat an output file" % (stem, ", ".join(formats)))
     for p in paths:
         output.check_target(p, force)
-    return [export(model, f, p, force=force) for f, p in zip(formats, paths)]
+    numbers = {"first_node": first_node, "first_element": first_element}
+    return [export(model, f, p, force=force, **(numbers if _format(f).name in NUMBERED else {}))
+            for f, p in zip(formats, paths)]

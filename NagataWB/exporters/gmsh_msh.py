@@ -7,7 +7,7 @@ import signal
 
 import numpy as np
 
-from NagataWB.exporters.common import PatchOrder, QuadraticMesh
+from NagataWB.exporters.common import PatchOrder, QuadraticMesh, first_id, id_range
 
 GMSH_TYPE = {"tri": 9, "quad": 16}
 
@@ -71,10 +71,13 @@ class _GmshSession:
         return False
 
 
-def write(model, path, binary=False):
-    """Write model to path (a .msh name; gmsh picks the format from it)."""
+def write(model, path, binary=False, first_node=None, first_element=None):
+    """Write model to path (a .msh name; gmsh picks the format from it); node and element
+    tags from first_node and first_element (default 1)."""
     mesh = QuadraticMesh(model)
     order = PatchOrder(model)
+    node_tag = id_range(first_id(first_node, "first node number"), len(mesh.points), "node")
+    elem_tag = id_range(first_id(first_element, "first element number"), len(order), "element")
     faces = order.faces()
     # every node belongs to exactly one entity in MSH: the lowest CAD face that uses it
     owner = np.full(len(mesh.points), np.iinfo(np.int64).max)
@@ -87,11 +90,11 @@ def write(model, path, binary=False):
             gmsh.model.addDiscreteEntity(2, int(f))
         for f in faces:
             ids = np.nonzero(owner == f)[0]
-            gmsh.model.mesh.addNodes(2, int(f), (ids + 1).tolist(), mesh.points[ids].ravel().tolist())
+            gmsh.model.mesh.addNodes(2, int(f), node_tag[ids].tolist(), mesh.points[ids].ravel().tolist())
         for start, stop, kind, f in order.runs():
             local = order.local[start:stop]
-            conn = mesh.conn[kind][local] + 1
-            tags = np.arange(start, stop) + 1
+            conn = node_tag[mesh.conn[kind][local]]
+            tags = elem_tag[start:stop]
             gmsh.model.mesh.addElementsByType(int(f), GMSH_TYPE[kind], tags.tolist(), conn.ravel().tolist())
         for f in faces:
             gmsh.model.addPhysicalGroup(2, [int(f)], int(f))

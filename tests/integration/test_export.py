@@ -269,6 +269,18 @@ def test_msh_read_back_by_gmsh(model, tmp_path):
         assert np.abs(x_gmsh - x_ng).max() <= 1e-12 * scale
 
 
+def test_msh_numbers_from_first_node_and_element(tmp_path):
+    model = cylinder_model()
+    path = export.export(model, "msh", tmp_path / "m.msh", first_node=501, first_element=9001)
+    coords, _, elements, _ = _read_msh(path)
+    mesh = common.QuadraticMesh(model)
+    assert sorted(coords) == list(range(501, 501 + len(mesh.points)))
+    plist = patch_list(model)
+    assert sorted(elements) == list(range(9001, 9001 + len(plist)))
+    for p, (kind, i, _) in enumerate(plist):
+        assert elements[9001 + p][2] == (mesh.conn[kind][i] + 501).tolist()
+
+
 def test_msh_mid_nodes_shared_only_where_they_coincide():
     m = mixed_model()
     mesh = common.QuadraticMesh(m)
@@ -560,7 +572,7 @@ def test_abaqus_blocks_nodes_normals(model, fmt, first, tmp_path):
         check_quadratic_elements(model, read, mesh.points)
 
 
-@pytest.mark.parametrize("fmt", ["inp", "inp-exact", "ccx", "k", "k-flat"])
+@pytest.mark.parametrize("fmt", list(export.NUMBERED))
 @pytest.mark.parametrize("bad", [0, -3, 2.5, "7", True])
 def test_first_numbers_must_be_positive_integers(fmt, bad, tmp_path):
     for key in ("first_node", "first_element"):
