@@ -283,3 +283,56 @@ class ContactSurfaceTest(unittest.TestCase):
         report = json.loads(obj.ReportJson)
         self.assertEqual(report["format"], "nagata-report")
         self.assertEqual(report["totals"]["patches"], obj.PatchCount)
+
+    def test_fem_mesh_object_of_a_contact_surface(self):
+        import numpy as np
+        from NagataWB.exporters import common
+        from NagataWB.fem import femmesh
+        obj = self.make()
+        self.doc.recompute()
+        model = nf.contact_model(obj)
+        self.doc.UndoMode = 1
+        self.doc.openTransaction("fem mesh")
+        fem = femmesh.make_fem_mesh_object(obj)
+        self.doc.commitTransaction()
+        self.assertEqual(fem.TypeId, "Fem::FemMeshObject")
+        mesh = fem.FemMesh
+        tri, quad = len(model.blocks["tri"]["conn"]), len(model.blocks["quad"]["conn"])
+        self.assertEqual((mesh.FaceCount, mesh.TriangleCount, mesh.QuadrangleCount), (tri + quad, tri, quad))
+        # every face: 6 or 8 nodes on the exact patch's nodes, in patch order from 1
+        order, qm = common.PatchOrder(model), common.QuadraticMesh(model)
+        nodes = mesh.Nodes
+        for kind in ("tri", "quad"):
+            for local, pos in enumerate(order.position[kind]):
+                ids = mesh.getElementNodes(int(pos) + 1)
+                self.assertEqual(len(ids), 6 if kind == "tri" else 8)
+                got = np.array([tuple(nodes[i]) for i in ids])
+                self.assertLess(np.abs(got - qm.points[qm.conn[kind][local]]).max(), 1e-12 * (1 + np.abs(qm.points).max()))
+        # a group per CAD face holding exactly that face's patches
+        self.assertEqual(mesh.GroupCount, len(order.faces()))
+        for g in mesh.Groups:
+            f = int(mesh.getGroupName(g).split("_")[1])
+            self.assertEqual(mesh.getGroupElementType(g), "Face")
+            self.assertEqual(sorted(mesh.getGroupElements(g)), (np.nonzero(order.face == f)[0] + 1).tolist())
+        # undoable, and saved with the document
+        name = fem.Name
+        self.doc.undo()
+        self.assertIsNone(self.doc.getObject(name))
+        self.doc.redo()
+        self.assertEqual(self.doc.getObject(name).FemMesh.FaceCount, tri + quad)
+        path = os.path.join(self.tmp, "fem.FCStd")
+        self.doc.saveAs(path)
+        FreeCAD.closeDocument(self.doc.Name)
+        self.doc = FreeCAD.openDocument(path)   # tearDown closes it
+        self.assertEqual(self.doc.getObject(name).FemMesh.FaceCount, tri + quad)
+        self.assertEqual(self.doc.getObject(name).FemMesh.GroupCount, len(order.faces()))
+
+    def test_fem_mesh_needs_a_computed_contact_surface(self):
+        from NagataWB.errors import InputError
+        from NagataWB.fem import femmesh
+        obj = self.make()   # not recomputed: no patches yet
+        with self.assertRaises(InputError):
+            femmesh.make_fem_mesh_object(obj)
+        with self.assertRaises(InputError):
+            femmesh.make_fem_mesh_object(self.tool)
+        self.assertEqual([o for o in self.doc.Objects if o.TypeId == "Fem::FemMeshObject"], [])

@@ -282,6 +282,37 @@ class NagataGuiTest(unittest.TestCase):
         back = Part.read(step)
         self.assertGreater(len(back.Faces), 0)
 
+    def test_fem_mesh_command_macro_and_undo(self):
+        obj = self.create_by_command()
+        FreeCADGui.Selection.clearSelection()
+        FreeCADGui.Selection.addSelection(obj)
+        self.assertTrue(FreeCADGui.Command.get("Nagata_FemMesh").isActive())
+        FreeCADGui.runCommand("Nagata_FemMesh")
+        fems = [o for o in self.doc.Objects if o.TypeId == "Fem::FemMeshObject"]
+        self.assertEqual(len(fems), 1)
+        self.assertEqual(fems[0].FemMesh.FaceCount, obj.PatchCount)
+        self.assertEqual(fems[0].FemMesh.GroupCount, obj.FaceCount)
+        self.assertIsNotNone(fems[0].ViewObject)
+        # the macro line, replayed, makes the same mesh
+        console = [w for w in QtGui.QApplication.allWidgets()
+                   if isinstance(w, QtGui.QPlainTextEdit) and w.objectName() == "Python console"][0]
+        lines = [l.lstrip(">. ") for l in console.toPlainText().splitlines()]
+        made = [l for l in lines if l.startswith("NagataWB.fem.femmesh.make_fem_mesh_object(App.getDocument('%s')"
+                                                 % self.doc.Name)]
+        self.assertTrue(made)
+        namespace = {"App": FreeCAD, "Gui": FreeCADGui, "NagataWB": NagataWB}
+        exec("import NagataWB.fem.femmesh\n" + made[-1], namespace)
+        fems = [o for o in self.doc.Objects if o.TypeId == "Fem::FemMeshObject"]
+        self.assertEqual(len(fems), 2)
+        self.assertEqual(fems[1].FemMesh.FaceCount, fems[0].FemMesh.FaceCount)
+        self.doc.removeObject(fems[1].Name)
+        # one undo step removes the command's object
+        name = fems[0].Name
+        self.doc.undo()
+        self.assertIsNone(self.doc.getObject(name))
+        self.doc.redo()
+        self.assertIsNotNone(self.doc.getObject(name))
+
     def test_save_and_reopen_with_view(self):
         obj = self.create_by_command()
         obj.ViewObject.ErrorMap = "Radial"

@@ -87,6 +87,23 @@ def export_object(obj, path, fmt=None, force=False):
     return os.path.abspath(path)
 
 
+def create_fem_mesh(objects):
+    """A Fem::FemMeshObject (quadratic faces, a group per CAD face) for each contact
+    surface in objects; one undo step.  Returns the new objects."""
+    if not objects:
+        raise ValueError("FEM mesh: select a contact surface first")
+    doc = objects[0].Document
+    before = set(o.Name for o in doc.Objects)
+    doc.openTransaction("Create FEM mesh")
+    try:
+        FreeCADGui.addModule("NagataWB.fem.femmesh")
+        for obj in objects:
+            FreeCADGui.doCommand("NagataWB.fem.femmesh.make_fem_mesh_object(%s)" % _doc_expr(obj))
+    finally:
+        doc.commitTransaction()
+    return [o for o in doc.Objects if o.Name not in before]
+
+
 def file_filters():
     """Qt file-dialog filters, one per export format, and their format names."""
     filters, names = [], []
@@ -189,6 +206,21 @@ class ExportCommand(_Command):
         export_object(obj, path, fmt, force=True)
 
 
+class FemMeshCommand(_Command):
+    name, pixmap = "Nagata_FemMesh", "Nagata_FemMesh"
+    menu = "FEM mesh"
+    tooltip = ("Create a FEM mesh object from the selected contact surfaces: the exact patches as "
+               "8-node quads and 6-node triangles, a group FACE_<n> per CAD face")
+
+    def IsActive(self):
+        objs = selected_contact_surfaces()
+        return bool(objs) and all(feature.contact_model(o) is not None for o in objs)
+
+    def Activated(self):
+        import FemGui  # noqa: F401  (the view provider of Fem::FemMeshObject)
+        create_fem_mesh(selected_contact_surfaces())
+
+
 class PreferencesCommand(_Command):
     name, pixmap = "Nagata_Preferences", "Nagata"
     menu = "Preferences..."
@@ -202,7 +234,7 @@ class PreferencesCommand(_Command):
 
 
 COMMANDS = [AnalyseFacesCommand, ContactSurfaceCommand, ReportCommand, ErrorMapCommand, ExportCommand,
-            PreferencesCommand]
+            FemMeshCommand, PreferencesCommand]
 TOOLBAR = [c.name for c in COMMANDS[:-1]]
 MENU = [c.name for c in COMMANDS]
 
