@@ -103,11 +103,12 @@ def convert(source, options=None, name=None):
     if isinstance(source, (str, os.PathLike)):
         name = name or os.path.basename(str(source))
         _progress(options, "%s: reading" % name, 0.0)
-        original = cad.read_shape(str(source))
+        source = str(source)
     else:
         name = name or "<shape>"
-        original = cad.shape_from_faces(source) if isinstance(source, (list, tuple)) else source
-    shape, face_map, prep = cad.prepare_shape(original, options.sew_tolerance)
+    # read and prepared in a child process: an OpenCASCADE crash there is a fallback route
+    shape, face_map, prep = cad.load(source, options.sew_tolerance, source if isinstance(
+        source, str) else name, poll=lambda: _check_cancel(options, "%s: reading" % name))
     timer.lap("read")
 
     _progress(options, "%s: recognising %d faces" % (name, len(shape.Faces)), 0.05)
@@ -208,6 +209,8 @@ class _Plan:
         everything = {fi: {"structured": True} for fi in range(1, len(shape.Faces) + 1)}
         self.unstructured = {f["index"] for f in mesher.face_topology(shape, everything) if not f["structured"]}
         self.fallbacks = set()   # structured faces re-meshed unstructured after folding
+        self.routes = {}         # face -> (mesher route, [(route, why it failed)])
+        self.mesh_failed = {}    # face -> why no mesher route could mesh it
         self.history = {}        # face -> worst tolerance ratio of each pass
         self.frozen = set()      # faces whose refinement stopped helping
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
@@ -308,22 +311,19 @@ class _Plan:
 
     def mesh(self, face_plans, edge_counts):
         from NagataWB.meshing import mesher
-        from NagataWB.errors import FoldedGrid
-        while True:
-            try:
-                mesh = mesher.mesh_shape(self.shape, face_plans, edge_counts,
-                                         timeout=self.options.mesh_timeout, input_name=self.name,
-                                         poll=self.poll)
-                self.used_counts = dict(mesh.edge_counts)
-                return mesh
-            except FoldedGrid as exc:
-                # the mesher saw the fold itself: that face is meshed freely, as after a
-                # fold found by the verification
-                if exc.face in self.unstructured:
-                    raise
-                self.unstructured.add(exc.face)
-                self.fallbacks.add(exc.face)
-                face_plans, edge_counts = self.mesh_plan()
+        mesh = mesher.mesh_shape(self.shape, face_plans, edge_counts,
+                                 timeout=self.options.mesh_timeout, input_name=self.name,
+                                 poll=self.poll)
+        self.used_counts = dict(mesh.edge_counts)
+        self.mesh_failed = dict(mesh.failed)
+        for fi, fm in mesh.faces.items():
+            self.routes[fi] = (fm.route, list(fm.attempts))
+            if fm.route != "grid" and fi not in self.unstructured:
+                # the grid route failed there (a fold, a boundary it cannot lay out): the
+                # face is meshed freely from now on, its counts no longer paired
+                self.unstructured.add(fi)
+                self.fallbacks.add(fi)
+        return mesh
 
     # ------------------------------------------------------------ patches
     def assemble(self, mesh, assemble):
@@ -331,6 +331,8 @@ class _Plan:
         extra_nodes = []
         asm_faces = []
         for fi, info in enumerate(self.infos, start=1):
+            if fi not in mesh.faces:
+                continue                  # no route meshed it: left out, reported failed
             fm = mesh.faces[fi]
             face = self.shape.Faces[fi - 1]
             tri = np.asarray(fm.tri, np.int64).reshape(-1, 3)
@@ -457,6 +459,9 @@ class _Plan:
         for fi, info in enumerate(self.infos, start=1):
             if progress is not None:
                 progress(fi, len(self.infos))
+            if fi in self.mesh_failed:
+                self.measured[fi], self.patch_counts[fi] = {}, 0
+                continue
             if info.surface is not None:
                 ref = _reference_surface(info, opt.flip)
             else:
@@ -523,6 +528,7 @@ class _Plan:
             sz = self.sizings[fi]
             meas = self.measured.get(fi, {})
             ratio = _worst_ratio(meas, self.options)
+            route, attempts = self.routes.get(fi, ("", []))
             records.append({
                 "index": int(face_map[fi - 1]), "type": info.kind, "params": info.params,
                 "source_type": getattr(info, "source_type", None),
@@ -531,8 +537,12 @@ class _Plan:
                 "refinement": round(self.refinement[fi], 6), "patches": self.patch_counts.get(fi, 0),
                 "mesh": "unstructured" if fi in self.unstructured else "structured",
                 "fallback": fi in self.fallbacks,
+                "route": route if fi not in self.mesh_failed else None,
+                "route_attempts": [list(a) for a in attempts],
                 "predicted": dict(sz.predicted), "measured": meas,
-                "status": "ok" if ratio <= 1.0 else "failed"})
+                "status": "ok" if ratio <= 1.0 and fi not in self.mesh_failed else "failed"})
+            if fi in self.mesh_failed:
+                records[-1]["reason"] = "not meshed: " + self.mesh_failed[fi]
         records.sort(key=lambda r: r["index"])
         return records
 

@@ -1,27 +1,33 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""Conforming mesh of a whole FreeCAD shape with gmsh, run in a separate process.
+"""Conforming mesh of a whole FreeCAD shape, one face at a time.
 
     result = mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="part.step")
 
 face_plans  {face (1-based FaceN of shape.Faces): {"structured": bool, "quads": bool,
              "size": optional target size for unstructured faces,
+             "grading": optional growth of the size away from the boundary (planes),
              "counts": optional (n0, n1) minimum counts per direction of a structured face,
              directions as in face_topology()}}
 edge_counts {edge (1-based EdgeN of shape.Edges): minimum number of elements}
 
-The counts are reconciled with meshplan.plan_edge_counts (so a caller may pass raw
-requests): shared edges get one count, opposite sides of structured faces agree.  Faces
-asked to be structured get a transfinite grid if they have one wire of 3 or 4 sides (seams
-counted twice, degenerate edges included); otherwise they are meshed unstructured and the
-result says so.  Gmsh 4.8 cannot put a transfinite grid on a face whose boundary runs
-through a seam, so such faces (full cylinders, cones, spheres, tori) are split in halves
-along iso-parameter lines before meshing (see docs/meshing.md) and put back together
-afterwards: the result refers to the original faces and edges only.  The split shape goes
-to gmsh as B-splines: on the periodic originals gmsh 4.8 folds one half's grid.
+The counts are reconciled with meshplan.plan_edge_counts (shared edges get one count,
+opposite sides of structured faces agree).  Then every CAD edge is discretised once
+(boundary.discretise_edges) and every face is meshed on its own with those boundary
+nodes fixed, so shared boundaries conform by construction and no face can take another
+down.  Each face goes down a chain of routes until one gives a valid mesh:
 
-Gmsh runs in `/usr/bin/python3 mesh_worker.py` (FreeCAD's GUI has its own binary as
-sys.executable); BREP and JSON go in, .npz comes out through a temporary folder.  A crash,
-an exit or a hang of gmsh raises errors.MeshError naming the input and the cause.
+    grid    structured faces: a transfinite grid in the face's (u, v) (numpy, here);
+            seams and poles are sides of the parameter rectangle, no splitting needed
+    occ     gmsh meshes the CAD face itself (its metric), the edge counts transfinite
+    occ-alt the same with another gmsh algorithm (Delaunay, then MeshAdapt)
+    plane   gmsh meshes the face's boundary nodes in its scaled (u, v) plane, mapped back
+            by the exact surface (robust where gmsh's OCC import of the face fails)
+
+A face no route can mesh is left out: result.failed says why (every route's reason).
+Gmsh runs in `/usr/bin/python3 mesh_worker.py` processes (FreeCAD's GUI has its own
+binary as sys.executable), one face after the other; a crash, an exit or a hang on a
+face (per-face time limit) costs that face its route and the worker is restarted on the
+faces left.
 """
 import json
 import math
@@ -35,7 +41,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from NagataWB.meshing import meshplan
+from NagataWB.meshing import boundary, meshplan
 from NagataWB.errors import FoldedGrid, InputError, MeshError
 
 POLL_S = 0.2     # how often a running mesher checks for the caller's cancel
@@ -74,6 +80,8 @@ class FaceMesh:
     pieces: int = 1
     uv_error: float = 0.0       # largest |face.valueAt(node_uv) - node| (CAD edge tolerances)
     flipped: int = 0            # elements turned to agree with face.normalAt
+    route: str = ""             # the route that meshed it (see the module doc)
+    attempts: list = field(default_factory=list)   # [(route, why it failed)] before that
 
 
 @dataclass
@@ -85,6 +93,7 @@ class MeshResult:
     edge_counts: dict                      # edge index -> elements used (after planning)
     degenerate_edges: dict = field(default_factory=dict)   # edge index -> node id of the pole
     seconds: float = 0.0
+    failed: dict = field(default_factory=dict)     # face index -> why no route meshed it
 
     @property
     def counts(self):
@@ -95,7 +104,7 @@ class MeshResult:
             at_pole = int(sum(1 for t in f.tri.tolist() if poles.intersection(t)))
             out[i] = {"structured": f.structured, "quads": f.quads, "tri": len(f.tri),
                       "quad": len(f.quad), "pole_triangles": at_pole, "pieces": f.pieces,
-                      "flipped": f.flipped}
+                      "flipped": f.flipped, "route": f.route}
         return out
 
 
@@ -229,28 +238,11 @@ def _runs(face, edge, uc, vc):
     return None
 
 
-def split_factors(face, sides, degenerate):
-    """(ku, kv): how many pieces along u and v a structured face is cut into before gmsh
-    sees it.  A face closed in u (its boundary runs through a seam) is halved in u; a
-    face closed in u whose other two sides are poles (a sphere) is halved in v too."""
-    uc, vc = _closed(face.Surface, face)
-    seam = len(set(sides)) < len(sides)
-    if not seam:
-        return 1, 1
-    ku = 2 if uc else 1
-    kv = 2 if vc else 1
-    if uc and not vc and len(degenerate) >= 2:
-        kv = 2
-    if vc and not uc and len(degenerate) >= 2:
-        ku = 2
-    return ku, kv
-
-
 def face_topology(shape, face_plans=None):
     """meshplan face descriptions of shape.Faces: index (1-based), edges (1-based, outer
-    wire in order, seams twice), structured (asked and possible), degenerate (edge ids),
-    runs (per side 'u', 'v' or None: the parameter the side runs along), multiples (per
-    direction, for the halving of periodic faces), split (ku, kv)."""
+    wire in order, seams twice), structured (asked and possible: one wire of 3 or 4
+    sides), degenerate (edge ids), runs (per side 'u', 'v' or None: the parameter the
+    side runs along), multiples and split (always (1, 1): the grid route needs no cut)."""
     index_of = edge_index(shape)
     out = []
     for fi, face in enumerate(shape.Faces, start=1):
@@ -265,20 +257,8 @@ def face_topology(shape, face_plans=None):
         entry = {"index": fi, "edges": sides, "structured": structured,
                  "degenerate": degenerate, "runs": runs, "multiples": (1, 1), "split": (1, 1)}
         real_sides = [i for i in sides if i not in degenerate]
-        if structured and len(sides) == 4:
-            ku, kv = split_factors(face, sides, degenerate)
-            if (ku, kv) != (1, 1):
-                if runs[0] == "u" or runs[1] == "v":
-                    entry["multiples"], entry["split"] = (ku, kv), (ku, kv)
-                elif runs[0] == "v" or runs[1] == "u":
-                    entry["multiples"], entry["split"] = (kv, ku), (ku, kv)
-                else:
-                    entry["structured"] = False      # cannot tell the directions apart
-            elif len(set(sides)) < 4 or len(real_sides) < 3:
-                # a seam that halving would not remove, or a lune between two poles
-                entry["structured"] = False
-        elif structured and (len(set(sides)) < 3 or len(real_sides) < 3):
-            entry["structured"] = False
+        if structured and (len(set(sides)) < 2 or len(real_sides) < 2):
+            entry["structured"] = False      # a closed curve alone, or poles only
         out.append(entry)
     return out
 
@@ -347,306 +327,7 @@ def _minimum_counts(shape):
     return out
 
 
-# ---------------------------------------------------------------- splitting of periodic faces
-
-def _split_tools(face, ku, kv):
-    """Iso-parameter edges cutting the face into ku x kv pieces: [(edge, runs)], trimmed
-    to the face (an iso-line over the parameter range may stick out of a trimmed face and
-    must not touch the faces around it)."""
-    s = face.Surface
-    u0, u1, v0, v1 = face.ParameterRange
-    lines = []
-    for j in range(1, ku):
-        lines.append((_make_edge(s.uIso(u0 + (u1 - u0) * j / ku), v0, v1), "v"))
-    for j in range(1, kv):
-        lines.append((_make_edge(s.vIso(v0 + (v1 - v0) * j / kv), u0, u1), "u"))
-    tools = []
-    for edge, runs in lines:
-        try:
-            parts = face.common(edge).Edges
-        except Exception:           # OCC's boolean refused: cut with the whole line
-            parts = [edge]
-        tools.extend((part, runs) for part in (parts or [edge]))
-    return tools
-
-
-def _inner_point(face):
-    """A point inside the face (not in a hole): the first (u, v) of a grid that the
-    face's domain contains."""
-    u0, u1, v0, v1 = face.ParameterRange
-    for fu in (0.5, 0.3, 0.7, 0.1, 0.9, 0.2, 0.8, 0.4, 0.6):
-        for fv in (0.5, 0.3, 0.7, 0.1, 0.9, 0.2, 0.8, 0.4, 0.6):
-            u, v = u0 + fu * (u1 - u0), v0 + fv * (v1 - v0)
-            if face.isPartOfDomain(u, v):
-                return face.valueAt(u, v)
-    return None
-
-
-def _near(box, p, tol):
-    return (box.XMin - tol <= p.x <= box.XMax + tol and box.YMin - tol <= p.y <= box.YMax + tol
-            and box.ZMin - tol <= p.z <= box.ZMax + tol)
-
-
-def _on_curve(edge, p, tol):
-    """True if point p lies on the (trimmed) edge."""
-    import Part
-    return edge.distToShape(Part.Vertex(p))[0] <= tol
-
-
-def _edge_key(e):
-    a, b = e.valueAt(e.FirstParameter), e.valueAt(e.LastParameter)
-    m = e.valueAt(0.5 * (e.FirstParameter + e.LastParameter))
-    return np.array([e.Length, a.x, a.y, a.z, b.x, b.y, b.z, m.x, m.y, m.z])
-
-
-def _face_key(f):
-    c = f.CenterOfMass
-    return np.array([math.sqrt(max(f.Area, 0.0)), c.x, c.y, c.z])
-
-
-class _Pieces:
-    """The shape gmsh meshes (the input, or the input with periodic faces cut) and its
-    correspondence to the input's faces and edges."""
-
-    def __init__(self, shape, topo, tol):
-        import Part
-        self.shape = shape
-        tools = []                       # (edge, face index, runs)
-        for f in topo:
-            if f["structured"] and f["split"] != (1, 1):
-                for edge, runs in _split_tools(shape.Faces[f["index"] - 1], *f["split"]):
-                    tools.append((edge, f["index"], runs))
-        self.tools = tools
-        if tools:
-            try:
-                res, _ = shape.generalFuse([t[0] for t in tools])
-            except Exception as exc:
-                raise MeshError("mesher: cutting the periodic faces in halves failed (%s)"
-                                % str(exc).strip()) from None
-            parts = [c for c in res.childShapes() if c.ShapeType not in ("Edge", "Wire", "Vertex")]
-            work = parts[0] if len(parts) == 1 else Part.makeCompound(parts)
-        else:
-            work = shape
-        self.work = work
-        split_faces = {t[1] for t in tools}
-
-        # faces
-        orig_keys = np.array([_face_key(f) for f in shape.Faces])
-        self.face_of = []                # piece index -> original face index (1-based)
-        if not tools:
-            for k, pf in enumerate(work.Faces):
-                if np.linalg.norm(orig_keys[k] - _face_key(pf)) > tol:
-                    raise MeshError("mesher: face %d changed on the way to gmsh" % (k + 1))
-                self.face_of.append(k + 1)
-        for k, pf in enumerate(work.Faces if tools else ()):
-            d = np.linalg.norm(orig_keys - _face_key(pf), axis=1)
-            order = np.argsort(d)
-            if d[order[0]] <= tol and (len(d) == 1 or d[order[1]] > tol):
-                self.face_of.append(int(order[0]) + 1)
-                continue
-            # split, or rebuilt by the split (an edge of it was cut): find it by a point
-            p = _inner_point(pf)
-            hits = []
-            for fi, of in enumerate(shape.Faces if p is not None else (), start=1):
-                if not _near(of.BoundBox, p, tol):
-                    continue
-                uv = of.Surface.parameter(p)
-                if (of.Surface.value(*uv) - p).Length <= tol and of.isPartOfDomain(*uv):
-                    hits.append(fi)
-            if len(hits) != 1:
-                raise MeshError("mesher: piece %d of the split shape matches %d input faces"
-                                % (k + 1, len(hits)))
-            self.face_of.append(hits[0])
-
-        # edges
-        orig_edges = shape.Edges
-        orig_keys = np.array([_edge_key(e) for e in orig_edges])
-        split_edges = set()
-        for f in topo:
-            if f["index"] in split_faces:
-                split_edges.update(f["edges"])
-        self.edge_of = {}     # piece edge index (0-based) -> original edges (1-based) on it
-        self.tool_of = {}     # piece edge index -> tool index
-        if not tools:
-            # the shape as it is: same edges in the same order (checked)
-            for k, pe in enumerate(work.Edges):
-                if pe.Degenerated:
-                    continue
-                if np.linalg.norm(orig_keys[k] - _edge_key(pe)) > tol:
-                    raise MeshError("mesher: edge %d changed on the way to gmsh" % (k + 1))
-                self.edge_of[k] = [k + 1]
-        for k, pe in enumerate(work.Edges if tools else ()):
-            if pe.Degenerated:
-                continue
-            # coincident edges of unsewn faces are fused by the split: all of them map here
-            d = np.linalg.norm(orig_keys - _edge_key(pe), axis=1)
-            same = [int(i) + 1 for i in np.nonzero(d <= tol)[0]]
-            if same:
-                self.edge_of[k] = same
-                continue
-            p = pe.valueAt(0.5 * (pe.FirstParameter + pe.LastParameter))
-            hits = [i for i, oe in enumerate(orig_edges, start=1)
-                    if not oe.Degenerated and _near(oe.BoundBox, p, tol) and _on_curve(oe, p, tol)]
-            if hits:
-                self.edge_of[k] = hits
-                continue
-            thits = [j for j, t in enumerate(tools) if _on_curve(t[0], p, tol)]
-            if len(thits) != 1:
-                raise MeshError("mesher: edge %d of the split shape matches no input edge and "
-                                "%d cuts" % (k + 1, len(thits)))
-            self.tool_of[k] = thits[0]
-        self.pieces_of = {}   # original edge -> piece edge indices
-        for k, origs in self.edge_of.items():
-            for o in origs:
-                self.pieces_of.setdefault(o, []).append(k)
-
-        if tools:
-            self.work = self._as_nurbs(work, tol)
-
-    @staticmethod
-    def _as_nurbs(work, tol):
-        """The split shape with B-spline faces.  Gmsh 4.8 builds transfinite grids in the
-        (u, v) of the surface and gets a seam or a pole of a periodic surface wrong on one
-        of the halves (a folded grid, nodes on top of each other); the same geometry as
-        non-periodic B-splines meshes right.  Sub-shape order is kept, checked here."""
-        conv = work.toNurbs()
-        # no finer than OpenCASCADE's own confusion distance (1e-7): a model of a few
-        # hundredths of a unit would otherwise fail on rounding alone
-        tol = max(tol, 1e-6)
-        same = len(conv.Faces) == len(work.Faces) and len(conv.Edges) == len(work.Edges)
-        if same:
-            for a, b in zip(work.Edges, conv.Edges):
-                if a.Degenerated != b.Degenerated:
-                    same = False
-                elif not a.Degenerated and (abs(a.Length - b.Length) > tol or np.linalg.norm(
-                        _edge_key(a)[1:7] - _edge_key(b)[1:7]) > tol):
-                    same = False
-                if not same:
-                    break
-        if same:
-            # (areas of B-spline faces are integrated less precisely: compare corners)
-            for a, b in zip(work.Faces, conv.Faces):
-                pa = np.array(sorted(tuple(v.Point) for v in a.Vertexes))
-                pb = np.array(sorted(tuple(v.Point) for v in b.Vertexes))
-                if pa.shape != pb.shape or np.abs(pa - pb).max() > tol:
-                    same = False
-                    break
-        if not same:
-            raise MeshError("mesher: the B-spline copy of the split shape does not keep its "
-                            "faces and edges in order")
-        return conv
-
-
-def _corners(face, counts_of, tol):
-    """Corner points of a structured piece for gmsh, the collapsed corner first on a
-    3-sided piece; raises MeshError if the sides do not allow a transfinite grid."""
-    sides = []
-    for e in face.OuterWire.OrderedEdges:
-        a, b = e.valueAt(e.FirstParameter), e.valueAt(e.LastParameter)
-        sides.append([e, a, b])
-    # each side's start is the end point it shares with the side before it
-    real_sides = [s for s in sides if not s[0].Degenerated]
-    for j, s in enumerate(real_sides):
-        before = real_sides[j - 1]
-        if min((s[2] - before[1]).Length, (s[2] - before[2]).Length) < \
-                min((s[1] - before[1]).Length, (s[1] - before[2]).Length):
-            s[1], s[2] = s[2], s[1]
-    real = [s for s in sides if not s[0].Degenerated]
-    apex = [s[0].Vertexes[0].Point for s in sides if s[0].Degenerated]   # no 3D curve there
-    counts = [counts_of(s[0]) for s in real]
-    if len(real) == 4:
-        if counts[0] != counts[2] or counts[1] != counts[3]:
-            return None, "opposite sides have %s elements" % counts
-        return [s[1] for s in real], None
-    if len(real) != 3:
-        return None, "%d sides" % len(real)
-    if apex:
-        k = min(range(3), key=lambda j: (real[j][1] - apex[0]).Length)
-    else:
-        k = next((j for j in range(3) if counts[j - 1] == counts[j]), None)
-        if k is None:
-            return None, "no two sides of the triangle have equal counts %s" % counts
-    if counts[k - 1] != counts[k]:
-        return None, "the sides at the collapsed corner have %d and %d elements" % (
-            counts[k - 1], counts[k])
-    return [real[(k + j) % 3][1] for j in range(3)], None
-
-
-# ---------------------------------------------------------------- worker process
-
-def _tail(text, n=400):
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    errors = [ln for ln in lines if "rror" in ln or "xception" in ln or "terminate" in ln]
-    pick = errors[-2:] if errors else lines[-1:]
-    return " | ".join(pick)[-n:]
-
-
-def _kill(proc):
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
-    proc.wait()
-
-
-def _run_worker(workdir, timeout, name, poll=None):
-    """Run the worker on workdir; poll() is called every POLL_S while it runs and may
-    raise (the user's cancel), which kills the worker first."""
-    env = {k: v for k, v in os.environ.items() if k not in ("PYTHONHOME", "PYTHONPATH")}
-    log_path = os.path.join(workdir, "gmsh.log")
-    deadline = time.monotonic() + timeout
-    with open(log_path, "w") as log:
-        proc = subprocess.Popen([worker_python(), WORKER, workdir], stdout=log,
-                                stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                cwd=workdir, env=env, start_new_session=True)
-        while True:
-            try:
-                rc = proc.wait(timeout=max(0.0, min(POLL_S, deadline - time.monotonic())))
-                break
-            except subprocess.TimeoutExpired:
-                if time.monotonic() >= deadline:
-                    _kill(proc)
-                    raise MeshError("%s: gmsh timed out after %g s" % (name, timeout)) from None
-            if poll is not None:
-                try:
-                    poll()
-                except BaseException:
-                    _kill(proc)
-                    raise
-    with open(log_path, errors="replace") as fh:
-        log_text = fh.read()
-    if rc < 0:
-        try:
-            signame = signal.Signals(-rc).name
-        except ValueError:
-            signame = "unknown"
-        detail = _tail(log_text)
-        raise MeshError("%s: gmsh crashed (signal %d, %s)%s" % (
-            name, -rc, signame, (": " + detail) if detail else ""))
-    err_path = os.path.join(workdir, "error.json")
-    if os.path.exists(err_path):
-        with open(err_path) as fh:
-            raise MeshError("%s: %s" % (name, json.load(fh)["message"]))
-    if rc != 0:
-        detail = _tail(log_text)
-        raise MeshError("%s: gmsh worker exited with status %d%s" % (
-            name, rc, (": " + detail) if detail else ""))
-    out_path = os.path.join(workdir, "mesh.npz")
-    if not os.path.exists(out_path):
-        raise MeshError("%s: gmsh worker ended without writing a mesh" % name)
-    with np.load(out_path) as data:
-        return {k: data[k] for k in data.files}
-
-
 # ---------------------------------------------------------------- the public call
-
-def _named(exc, name):
-    """The MeshError with the input's name in place of the generic 'mesher' prefix."""
-    text = str(exc)
-    if text.startswith("mesher: "):
-        text = text[len("mesher: "):]
-    return MeshError("%s: %s" % (name, text))
-
 
 def _check_inputs(shape, face_plans, edge_counts, name):
     nf, ne = len(shape.Faces), len(shape.Edges)
@@ -662,28 +343,9 @@ def _check_inputs(shape, face_plans, edge_counts, name):
             raise InputError("%s: edge %d: element count %r is not a whole number >= 1" % (name, i, n))
 
 
-def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>", algorithm=6,
-               keep_dir=None, poll=None):
-    """Mesh `shape` conformingly (see the module doc); returns a MeshResult.
-
-    algorithm: gmsh's Mesh.Algorithm for the unstructured faces (6 Frontal-Delaunay, the
-    default: it recombines into quads better than 8 along seams); keep_dir: copy the
-    worker's files (BREP, plan, log, result) there, for diagnosis; poll: called about every
-    POLL_S seconds while gmsh runs, may raise to stop it (the worker is killed first)."""
-    if int(algorithm) not in (1, 2, 5, 6, 7, 8, 9, 11):
-        raise InputError("%s: gmsh has no 2D meshing algorithm %r" % (input_name, algorithm))
-    t_start = time.time()
-    name = input_name
-    face_plans = {int(k): dict(v) for k, v in (face_plans or {}).items()}
-    edge_counts = {int(k): int(v) for k, v in (edge_counts or {}).items()}
-    _check_inputs(shape, face_plans, edge_counts, name)
-    scale = max(shape.BoundBox.DiagonalLength, 1e-12)
-    tol = 1e-7 * scale
-
-    try:
-        topo = face_topology(shape, face_plans)
-    except MeshError as exc:
-        raise _named(exc, name) from None
+def plan_counts(shape, topo, face_plans, edge_counts, name):
+    """Edge counts reconciled over the shape (meshplan), with the counts a mesh needs at
+    least, poles, and matched spacings at cusps."""
     requested = dict(edge_counts)
     for extra in (_pole_requests(shape, topo, requested, face_plans), _minimum_counts(shape)):
         for e, n in extra.items():
@@ -707,99 +369,527 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
         requested.update(raised)
     for e in range(1, len(shape.Edges) + 1):     # free edges (in no face) keep their own
         counts.setdefault(e, requested.get(e, 1))
+    return counts
 
+
+ROUTES_STRUCTURED = ("grid", "occ", "occ-alt", "plane")
+ROUTES_FREE = ("occ", "occ-alt", "plane")
+# gmsh's other 2D algorithms, tried in turn on the occ-alt route: Delaunay, MeshAdapt
+ALT_ALGORITHMS = (5, 1)
+FACE_TIMEOUT = 120.0     # seconds one face may take in gmsh before it counts as hung
+
+
+def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>", algorithm=6,
+               keep_dir=None, poll=None, workers=None):
+    """Mesh `shape` conformingly (see the module doc); returns a MeshResult.
+
+    algorithm: gmsh's Mesh.Algorithm for the occ route (6 Frontal-Delaunay, the default);
+    timeout: seconds one face may spend in gmsh (at most FACE_TIMEOUT); keep_dir: copy
+    the workers' files there, for diagnosis; poll: called about every POLL_S seconds while
+    gmsh runs, may raise to stop it (the workers are killed first); workers: gmsh
+    processes run side by side (default: up to two, one per core)."""
+    if int(algorithm) not in (1, 2, 5, 6, 7, 8, 9, 11):
+        raise InputError("%s: gmsh has no 2D meshing algorithm %r" % (input_name, algorithm))
+    t_start = time.time()
+    name = input_name
+    face_plans = {int(k): dict(v) for k, v in (face_plans or {}).items()}
+    edge_counts = {int(k): int(v) for k, v in (edge_counts or {}).items()}
+    _check_inputs(shape, face_plans, edge_counts, name)
     try:
-        pieces = _Pieces(shape, topo, 10 * tol)
+        topo = face_topology(shape, face_plans)
     except MeshError as exc:
         raise _named(exc, name) from None
-    work = pieces.work
-    topo_by_index = {f["index"]: f for f in topo}
+    counts = plan_counts(shape, topo, face_plans, edge_counts, name)
+    index_of = edge_index(shape)
+    nodes, edge_ids, edge_params = boundary.discretise_edges(shape, counts, index_of)
+    build = _FaceBuilder(shape, nodes, name)
+    loops, loop_error = {}, {}
+    for fi, face in enumerate(shape.Faces, start=1):
+        try:
+            loops[fi] = boundary.face_loops(face, index_of, edge_ids, edge_params)
+        except (boundary.BoundaryError, MeshError) as exc:
+            loop_error[fi] = str(exc)
+        except Exception as exc:              # OCC refusing a p-curve
+            loop_error[fi] = "OCC: %s" % (str(exc).strip() or type(exc).__name__)
 
-    # element counts of the pieces' edges
-    piece_count = {}
-    for k, pe in enumerate(work.Edges):
-        if pe.Degenerated:
-            continue
-        if k in pieces.edge_of:
-            share = []
-            for orig in pieces.edge_of[k]:
-                n, parts = counts[orig], len(pieces.pieces_of[orig])
-                if n % parts:
-                    raise MeshError("%s: edge %d has %d elements, not divisible among the %d "
-                                    "pieces it is cut into" % (name, orig, n, parts))
-                share.append(n // parts)
-            piece_count[k] = max(share)
-        else:
-            edge, fi, runs = pieces.tools[pieces.tool_of[k]]
-            f = topo_by_index[fi]
-            ku, kv = f["split"]
-            side = next(i for i, r in enumerate(f["runs"]) if r == runs)
-            n = counts[f["edges"][side]]
-            k_along = ku if runs == "u" else kv
-            if n % k_along:
-                raise MeshError("%s: face %d: %d elements along %s cannot be halved"
-                                % (name, fi, n, runs))
-            piece_count[k] = n // k_along
+    routes = {}
+    for f in topo:
+        fi = f["index"]
+        chain = ROUTES_STRUCTURED if f["structured"] else ROUTES_FREE
+        routes[fi] = [r for r in chain if not (r in ("grid", "plane") and fi in loop_error)]
+    attempts = {fi: [] for fi in routes}
+    done = {}
+    for f in topo:
+        fi = f["index"]
+        if fi in loop_error:
+            attempts[fi].append(("boundary", loop_error[fi]))
+        if routes[fi] and routes[fi][0] == "grid":
+            routes[fi].pop(0)
+            try:
+                done[fi] = build.grid(fi, loops[fi], f, counts, face_plans.get(fi, {}))
+                done[fi].route = "grid"
+            except (boundary.BoundaryError, MeshError) as exc:
+                attempts[fi].append(("grid", str(exc)))
 
-    edge_slot = edge_index(work)
-
-    def count_of(edge):
-        return piece_count.get(edge_slot(edge) - 1)
-
-    plan_faces = []
-    for k, pf in enumerate(work.Faces):
-        fi = pieces.face_of[k]
-        fp = face_plans.get(fi, {})
-        entry = {"id": k, "area": pf.Area, "center": list(pf.CenterOfMass),
-                 "structured": bool(topo_by_index[fi]["structured"]),
-                 "quads": bool(fp.get("quads", False)), "size": fp.get("size"), "corners": []}
-        if entry["structured"]:
-            corners, why = _corners(pf, count_of, tol)
-            if corners is None:
-                raise MeshError("%s: face %d (structured): %s" % (name, fi, why))
-            entry["corners"] = [list(p) for p in corners]
-        plan_faces.append(entry)
-    faces_of_edge = {}
-    for k, pf in enumerate(work.Faces):
-        for e in pf.Edges:
-            faces_of_edge.setdefault(edge_slot(e) - 1, set()).add(k)
-    plan_edges = []
-    for k, pe in enumerate(work.Edges):
-        if pe.Degenerated or k not in faces_of_edge:      # free edges are not meshed
-            continue
-        t0, t1 = pe.FirstParameter, pe.LastParameter
-        n = piece_count[k]
-        plan_edges.append({"id": k, "length": pe.Length, "count": n,
-                           "faces": sorted(faces_of_edge.get(k, ())),
-                           "first": list(pe.valueAt(t0)), "last": list(pe.valueAt(t1)),
-                           "mid": list(pe.valueAt(0.5 * (t0 + t1))),
-                           "q1": list(pe.valueAt(0.75 * t0 + 0.25 * t1)),
-                           "q3": list(pe.valueAt(0.25 * t0 + 0.75 * t1)),
-                           "second": list(pe.valueAt(t0 + (t1 - t0) / (2.0 * n)))})
-    plan = {"faces": plan_faces, "edges": plan_edges, "scale": scale,
-            "algorithm": int(algorithm), "input": name}
-
+    face_limit = min(float(timeout), FACE_TIMEOUT)
+    alt_tried = {fi: 0 for fi in routes}
+    runner = _GmshRunner(shape, name, face_limit, poll, keep_dir, workers)
     try:
-        worker_python()
-    except MeshError as exc:
-        raise _named(exc, name) from None
-    workdir = tempfile.mkdtemp(prefix="nagata-mesh-")
-    try:
-        work.exportBrep(os.path.join(workdir, "shape.brep"))
-        with open(os.path.join(workdir, "plan.json"), "w") as fh:
-            json.dump(plan, fh)
-        data = _run_worker(workdir, timeout, name, poll)
+        while True:
+            jobs = {}
+            for fi in routes:
+                if fi in done or not routes[fi]:
+                    continue
+                route = routes[fi][0]
+                fp = face_plans.get(fi, {})
+                if route == "occ-alt":
+                    alg = ALT_ALGORITHMS[alt_tried[fi]]
+                else:
+                    alg = int(algorithm)
+                jobs[fi] = (route, build.job(fi, route, alg, fp, counts, edge_ids, loops.get(fi)))
+            if not jobs:
+                break
+            outcomes = runner.run({fi: j for fi, (_, j) in jobs.items()})
+            for fi, (route, job) in jobs.items():
+                ok, data = outcomes[fi]
+                if ok:
+                    try:
+                        if route == "plane":
+                            done[fi] = build.from_plane(fi, data, loops[fi], job, face_plans.get(fi, {}))
+                        else:
+                            done[fi] = build.from_occ(fi, data, edge_ids, face_plans.get(fi, {}))
+                        done[fi].route = route if route != "occ-alt" else "occ-alt%d" % job["algorithm"]
+                        continue
+                    except MeshError as exc:
+                        data = str(exc)
+                attempts[fi].append((route if route != "occ-alt" else "occ-alt%d" % job["algorithm"], data))
+                if route == "occ-alt" and alt_tried[fi] + 1 < len(ALT_ALGORITHMS):
+                    alt_tried[fi] += 1
+                else:
+                    routes[fi].pop(0)
     finally:
-        if keep_dir:
-            shutil.copytree(workdir, keep_dir, dirs_exist_ok=True)
-        shutil.rmtree(workdir, ignore_errors=True)
+        runner.close()
 
-    result = _assemble(shape, topo, pieces, face_plans, counts, data, name, tol, on_faces)
+    failed = {fi: "; ".join("%s: %s" % a for a in attempts[fi]) or "no route"
+              for fi in routes if fi not in done}
+    for fi, fm in done.items():
+        fm.attempts = list(attempts[fi])
+    result = build.result(done, failed, edge_ids, counts, topo)
     result.seconds = time.time() - t_start
     return result
 
 
-# ---------------------------------------------------------------- back to the input's faces
+def _named(exc, name):
+    """The MeshError with the input's name in place of the generic 'mesher' prefix."""
+    text = str(exc)
+    if text.startswith("mesher: "):
+        text = text[len("mesher: "):]
+    return MeshError("%s: %s" % (name, text))
+
+
+# ---------------------------------------------------------------- gmsh worker processes
+
+class _GmshRunner:
+    """Runs face jobs in mesh_worker.py processes, several side by side; a face on which
+    the worker dies or hangs gets that as its outcome and the worker goes on without it."""
+
+    def __init__(self, shape, name, face_limit, poll, keep_dir, workers):
+        self.shape, self.name, self.face_limit, self.poll = shape, name, face_limit, poll
+        self.keep_dir = keep_dir
+        self.workers = max(1, int(workers or min(2, os.cpu_count() or 1)))
+        self.root = tempfile.mkdtemp(prefix="nagata-mesh-")
+        self.round = 0
+        self.python = worker_python()
+
+    def close(self):
+        if self.keep_dir:
+            shutil.copytree(self.root, self.keep_dir, dirs_exist_ok=True)
+        shutil.rmtree(self.root, ignore_errors=True)
+
+    def run(self, jobs):
+        """{face: job} -> {face: (True, npz data) or (False, reason)}."""
+        self.round += 1
+        order = sorted(jobs, key=lambda fi: -self._weight(jobs[fi]))
+        groups = [order[k::self.workers] for k in range(self.workers)]
+        groups = [g for g in groups if g]
+        dirs = []
+        for k, g in enumerate(groups):
+            d = os.path.join(self.root, "r%d_w%d" % (self.round, k))
+            os.makedirs(d)
+            for fi in g:
+                if jobs[fi].get("brep"):
+                    self.shape.Faces[fi - 1].exportBrep(os.path.join(d, jobs[fi]["brep"]))
+            with open(os.path.join(d, "jobs.json"), "w") as fh:
+                json.dump({"scale": max(self.shape.BoundBox.DiagonalLength, 1e-12),
+                           "jobs": [jobs[fi] for fi in g]}, fh)
+            dirs.append(d)
+        outcomes = {}
+        live = {}
+        for d, g in zip(dirs, groups):
+            live[d] = [self._start(d), g, time.monotonic(), None]
+        while live:
+            time.sleep(POLL_S if len(live) else 0)
+            if self.poll is not None:
+                try:
+                    self.poll()
+                except BaseException:
+                    for proc, _, _, _ in live.values():
+                        _kill(proc)
+                    raise
+            for d in list(live):
+                proc, g, started, current = live[d]
+                now_current = _read_current(d)
+                if now_current != current:
+                    started, current = time.monotonic(), now_current
+                    live[d][2], live[d][3] = started, current
+                rc = proc.poll()
+                hung = rc is None and current is not None and time.monotonic() - started > self.face_limit
+                if rc is None and not hung:
+                    continue
+                if hung:
+                    _kill(proc)
+                    why = "gmsh took more than %g s" % self.face_limit
+                elif rc != 0:
+                    why = _death(rc, os.path.join(d, "gmsh.log"))
+                else:
+                    why = None
+                for fi in g:
+                    if fi in outcomes:
+                        continue
+                    got = _result(d, fi)
+                    if got is not None:
+                        outcomes[fi] = got
+                if why is not None and current is not None and current not in outcomes:
+                    outcomes[current] = (False, why)
+                left = [fi for fi in g if fi not in outcomes]
+                if not left or why is None:
+                    for fi in left:          # ended cleanly without them: should not happen
+                        outcomes[fi] = (False, "gmsh worker ended without meshing the face")
+                    del live[d]
+                    continue
+                os.remove(os.path.join(d, "current"))
+                live[d] = [self._start(d), g, time.monotonic(), None]
+        return outcomes
+
+    @staticmethod
+    def _weight(job):
+        return sum(c["count"] for c in job.get("curves", ())) + sum(len(p) for p in job.get("loops", ()))
+
+    def _start(self, d):
+        env = {k: v for k, v in os.environ.items() if k not in ("PYTHONHOME", "PYTHONPATH")}
+        log = open(os.path.join(d, "gmsh.log"), "a")
+        try:
+            return subprocess.Popen([self.python, WORKER, d], stdout=log, stderr=subprocess.STDOUT,
+                                    stdin=subprocess.DEVNULL, cwd=d, env=env, start_new_session=True)
+        finally:
+            log.close()
+
+
+def _read_current(d):
+    try:
+        with open(os.path.join(d, "current")) as fh:
+            return int(fh.read().strip())
+    except (OSError, ValueError):
+        return None
+
+
+def _result(d, fi):
+    npz = os.path.join(d, "face_%d.npz" % fi)
+    err = os.path.join(d, "face_%d.err" % fi)
+    if os.path.exists(npz):
+        with np.load(npz) as data:
+            return True, {k: data[k] for k in data.files}
+    if os.path.exists(err):
+        with open(err, errors="replace") as fh:
+            return False, "gmsh: " + fh.read().strip()
+    return None
+
+
+def _death(rc, log_path):
+    try:
+        with open(log_path, errors="replace") as fh:
+            detail = _tail(fh.read())
+    except OSError:
+        detail = ""
+    if rc < 0:
+        try:
+            signame = signal.Signals(-rc).name
+        except ValueError:
+            signame = "unknown"
+        what = "gmsh crashed (signal %d, %s)" % (-rc, signame)
+    else:
+        what = "gmsh worker exited with status %d" % rc
+    return what + ((": " + detail) if detail else "")
+
+
+def _tail(text, n=300):
+    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
+    errors = [ln for ln in lines if "rror" in ln or "xception" in ln or "terminate" in ln]
+    pick = errors[-2:] if errors else lines[-1:]
+    return " | ".join(pick)[-n:]
+
+
+def _kill(proc):
+    try:
+        os.killpg(proc.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    proc.wait()
+
+
+# ---------------------------------------------------------------- faces from the routes
+
+class _FaceBuilder:
+    """Turns each route's output into a FaceMesh on the shared nodes, and checks it."""
+
+    def __init__(self, shape, edge_nodes, name):
+        self.shape, self.name = shape, name
+        self.points = [np.asarray(edge_nodes, float).reshape(-1, 3)]
+        self.count = len(self.points[0])
+        self.scale = max(shape.BoundBox.DiagonalLength, 1e-12)
+        self.tol = 1e-7 * self.scale
+
+    def _new_nodes(self, xyz):
+        ids = np.arange(self.count, self.count + len(xyz), dtype=np.int64)
+        self.points.append(np.asarray(xyz, float).reshape(-1, 3))
+        self.count += len(xyz)
+        return ids
+
+    def node_xyz(self, ids):
+        allp = np.concatenate(self.points) if len(self.points) > 1 else self.points[0]
+        self.points = [allp]
+        return allp[ids]
+
+    # -- jobs for the worker
+    def job(self, fi, route, algorithm, fp, counts, edge_ids, loops):
+        face = self.shape.Faces[fi - 1]
+        size = fp.get("size")
+        job = {"id": fi, "route": "occ" if route.startswith("occ") else "plane",
+               "algorithm": int(algorithm), "quads": bool(fp.get("quads", False)),
+               "size": float(size) if size else None, "grading": fp.get("grading")}
+        if job["route"] == "occ":
+            curves = []
+            index_of = edge_index(self.shape)
+            seen = set()
+            for e in face.Edges:
+                if e.Degenerated:
+                    continue
+                ei = index_of(e)
+                if ei in seen:
+                    continue
+                seen.add(ei)
+                t0, t1 = e.FirstParameter, e.LastParameter
+                n = int(counts[ei])
+                curves.append({"edge": ei, "count": n, "first": list(e.valueAt(t0)),
+                               "last": list(e.valueAt(t1)), "mid": list(e.valueAt(0.5 * (t0 + t1))),
+                               "second": list(e.valueAt(t0 + (t1 - t0) / (2.0 * n))),
+                               "spacing": e.Length / n})
+            job["brep"] = "face_%d.brep" % fi
+            job["curves"] = curves
+            return job
+        su, sv = boundary.metric_scales(face, np.concatenate([lp.uv() for lp in loops]))
+        job["scales"] = [su, sv]
+        pts, spacing = [], []
+        for lp in loops:
+            uv = lp.uv()
+            xy = uv * np.array([su, sv])
+            ids = lp.ids()
+            xyz = self.node_xyz(ids)
+            seg3 = np.linalg.norm(np.roll(xyz, -1, axis=0) - xyz, axis=1)
+            seg2 = np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1)
+            seg = np.where(seg3 > 1e-12 * self.scale, seg3, seg2)
+            h = 0.5 * (seg + np.roll(seg, 1))
+            pts.append(xy.tolist())
+            spacing.append(np.maximum(h, 1e-9 * self.scale).tolist())
+        job["loops"], job["spacing"] = pts, spacing
+        return job
+
+    # -- the routes' outputs
+    def grid(self, fi, loops, topo_face, counts, fp):
+        if len(loops) != 1:
+            raise boundary.BoundaryError("%d wires" % len(loops))
+        loop = loops[0]
+        apex = None
+        if len(loop.sides) == 3:
+            apex = meshplan.choose_apex({"edges": [s.edge for s in loop.sides]}, counts)
+            if apex is None:
+                raise boundary.BoundaryError("no two sides of the triangle have equal counts")
+        ids, uv = boundary.transfinite_grid(loop, apex)
+        face = self.shape.Faces[fi - 1]
+        inner = ids < 0
+        xyz = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in uv[inner]]).reshape(-1, 3)
+        ids = ids.copy()
+        ids[inner] = self._new_nodes(xyz)
+        quad = boundary.grid_quads(ids)
+        quad_uv = boundary.grid_corner_uv(uv)
+        node_uv = {}
+        for i, p in zip(ids.ravel().tolist(), uv.reshape(-1, 2)):
+            node_uv.setdefault(i, p)
+        return self._finish(fi, np.zeros((0, 3), np.int64), quad, np.zeros((0, 3, 2)), quad_uv,
+                            node_uv, structured=True, quads=bool(fp.get("quads", True)), strict=True)
+
+    def from_plane(self, fi, data, loops, job, fp):
+        face = self.shape.Faces[fi - 1]
+        su, sv = job["scales"]
+        xy = data["node_xyz"][:, :2]
+        uv = xy / np.array([su, sv])
+        bids = np.concatenate([lp.ids() for lp in loops])
+        nb = len(bids)
+        if len(xy) < nb:
+            raise MeshError("mesher: face %d: the plane mesh lost boundary points" % fi)
+        inner_uv = uv[nb:]
+        xyz = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in inner_uv]).reshape(-1, 3)
+        gid = np.concatenate([bids, self._new_nodes(xyz)])
+        tri, quad = gid[data["tri"]], gid[data["quad"]]
+        tri_uv, quad_uv = uv[data["tri"]], uv[data["quad"]]
+        node_uv = {}
+        for i, p in zip(gid.tolist(), uv):
+            node_uv.setdefault(i, p)
+        return self._finish(fi, tri, quad, tri_uv, quad_uv, node_uv, structured=False,
+                            quads=bool(fp.get("quads", False)), strict=True)
+
+    def from_occ(self, fi, data, edge_ids, fp):
+        import FreeCAD
+        face = self.shape.Faces[fi - 1]
+        xyz = data["node_xyz"]
+        gid = np.full(len(xyz), -1, np.int64)
+        for key, rows in data.items():
+            if not key.startswith("edge_"):
+                continue
+            ei = int(key[5:])
+            ids = edge_ids[ei]
+            mine = self.node_xyz(ids)
+            spacing = np.linalg.norm(np.diff(mine, axis=0), axis=1)
+            off = np.linalg.norm(xyz[rows] - mine, axis=1)
+            limit = 0.5 * np.concatenate([spacing[:1], np.minimum(spacing[1:], spacing[:-1]), spacing[-1:]]) \
+                + 10 * self.tol
+            if (off > limit).any():
+                raise MeshError("mesher: face %d: gmsh's nodes on edge %d are not where the edge's "
+                                "are (off by %.3g)" % (fi, ei, float(off.max())))
+            gid[rows] = ids
+        used = np.zeros(len(xyz), bool)
+        used[data["tri"].ravel()] = True
+        used[data["quad"].ravel()] = True
+        # gmsh's node at a pole (a degenerate edge has no curve): the pole's own node
+        poles = [e.Vertexes[0].Point for e in face.Edges if e.Degenerated]
+        for p in poles:
+            pid = self._vertex_id(p)
+            near = used & (gid < 0) & (np.linalg.norm(xyz - np.array(tuple(p)), axis=1) <= 10 * self.tol)
+            if pid is not None:
+                gid[near] = pid
+        inner = used & (gid < 0)
+        gid[inner] = self._new_nodes(xyz[inner])
+        tri, quad = gid[data["tri"]], gid[data["quad"]]
+        pts_ids = np.unique(np.concatenate([tri.ravel(), quad.ravel()]))
+        pts = self.node_xyz(pts_ids)
+        s = face.Surface
+        uv = np.array([s.parameter(FreeCAD.Vector(*p)) for p in pts]).reshape(-1, 2)
+        u0, u1, v0, v1 = face.ParameterRange
+        if s.isUPeriodic():
+            uv[:, 0] = u0 + np.mod(uv[:, 0] - u0 + 1e-12, s.UPeriod()) - 1e-12
+        if s.isVPeriodic():
+            uv[:, 1] = v0 + np.mod(uv[:, 1] - v0 + 1e-12, s.VPeriod()) - 1e-12
+        local = np.full(self.count, -1, np.int64)
+        local[pts_ids] = np.arange(len(pts_ids))
+        pole_mask = np.zeros(len(pts_ids), bool)
+        for p in poles:
+            pole_mask |= np.linalg.norm(pts - np.array(tuple(p)), axis=1) <= 10 * self.tol
+        tri_uv = _element_uv(tri, local, uv, pole_mask, s, face)
+        quad_uv = _element_uv(quad, local, uv, pole_mask, s, face)
+        node_uv = dict(zip(pts_ids.tolist(), uv))
+        return self._finish(fi, tri, quad, tri_uv, quad_uv, node_uv, structured=False,
+                            quads=bool(fp.get("quads", False)), strict=False)
+
+    def _vertex_id(self, point):
+        p = np.array(tuple(point))
+        base = self.points[0][: len(self.shape.Vertexes) + 8]
+        d = np.linalg.norm(base - p, axis=1)
+        k = int(np.argmin(d))
+        return k if d[k] <= 10 * self.tol else None
+
+    def _finish(self, fi, tri, quad, tri_uv, quad_uv, node_uv, structured, quads, strict):
+        """Drop what a pole collapses, put quads in [P, B, C, P] form, split quads when
+        triangles are wanted, orient by the face and check the result."""
+        face = self.shape.Faces[fi - 1]
+        tri = np.asarray(tri, np.int64).reshape(-1, 3)
+        quad = np.asarray(quad, np.int64).reshape(-1, 4)
+        tri_uv = np.asarray(tri_uv, float).reshape(-1, 3, 2)
+        quad_uv = np.asarray(quad_uv, float).reshape(-1, 4, 2)
+        good = (tri[:, 0] != tri[:, 1]) & (tri[:, 1] != tri[:, 2]) & (tri[:, 2] != tri[:, 0])
+        tri, tri_uv = tri[good], tri_uv[good]
+        quad, quad_uv, collapsed = boundary.tidy_collapsed(quad, quad_uv)
+        if not quads and len(quad):
+            # two triangles per quad, one per collapsed quad [P, B, C, P]
+            a = np.concatenate([quad[:, [0, 1, 2]], quad[~collapsed][:, [0, 2, 3]]])
+            a_uv = np.concatenate([quad_uv[:, [0, 1, 2]], quad_uv[~collapsed][:, [0, 2, 3]]])
+            tri, tri_uv = np.concatenate([tri, a]), np.concatenate([tri_uv, a_uv])
+            quad, quad_uv = quad[:0], quad_uv[:0]
+        if len(tri) + len(quad) == 0:
+            raise MeshError("mesher: face %d: no elements" % fi)
+        ids = np.unique(np.concatenate([tri.ravel(), quad.ravel()]))
+        pts = self.node_xyz(ids)
+        # coincident nodes on one face mean a folded or doubled mesh
+        cell = np.round(pts / (100.0 * self.tol)).astype(np.int64)
+        _, first, repeats = np.unique(cell, axis=0, return_index=True, return_counts=True)
+        if (repeats > 1).any():
+            where = pts[first[np.argmax(repeats)]]
+            raise MeshError("mesher: face %d: %d nodes on top of others (one at %s)"
+                            % (fi, int((repeats - 1).sum()), np.round(where, 6).tolist()))
+        allp = self.node_xyz(slice(None))
+        tri, tri_uv, ft = _orient(tri, tri_uv, allp, face)
+        quad, quad_uv, fq = _orient(quad, quad_uv, allp, face)
+        total = len(tri) + len(quad)
+        if strict and 0 < ft + fq < total:
+            raise MeshError("mesher: face %d: the mesh is folded (%d of %d elements turn the other "
+                            "way)" % (fi, ft + fq, total))
+        node_uv_arr = np.array([node_uv[i] for i in ids.tolist()], float).reshape(-1, 2)
+        back = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in node_uv_arr]).reshape(-1, 3)
+        uv_error = float(np.linalg.norm(back - pts, axis=1).max()) if len(pts) else 0.0
+        poles = [e.Vertexes[0].Point for e in face.Edges if e.Degenerated]
+        pole_ids = []
+        for p in poles:
+            k = self._vertex_id(p)
+            if k is not None and k in set(ids.tolist()):
+                pole_ids.append(k)
+        return FaceMesh(index=fi, structured=structured, quads=quads, tri=tri, quad=quad,
+                        node_ids=ids, node_uv=node_uv_arr, tri_uv=tri_uv, quad_uv=quad_uv,
+                        pole_nodes=np.array(sorted(set(pole_ids)), np.int64), pieces=1,
+                        uv_error=uv_error, flipped=ft + fq)
+
+    def result(self, done, failed, edge_ids, counts, topo):
+        nodes_all = self.node_xyz(slice(None))
+        used = np.zeros(len(nodes_all), bool)
+        for fm in done.values():
+            used[fm.node_ids] = True
+        edges, degenerate = {}, {}
+        index_of = edge_index(self.shape)
+        on_meshed = {index_of(e) for fi in done for e in self.shape.Faces[fi - 1].Edges}
+        for ei, ids in edge_ids.items():
+            if ei not in on_meshed:
+                continue
+            edge = self.shape.Edges[ei - 1]
+            if edge.Degenerated:
+                if used[ids[0]]:
+                    degenerate[ei] = int(ids[0])
+                    edges[ei] = ids[:1].copy()
+                continue
+            used[ids] = True
+            edges[ei] = ids
+        compact = np.full(len(nodes_all), -1, np.int64)
+        compact[used] = np.arange(int(used.sum()))
+        for fm in done.values():
+            fm.tri = compact[fm.tri]
+            fm.quad = compact[fm.quad]
+            fm.node_ids = compact[fm.node_ids]
+            fm.pole_nodes = compact[fm.pole_nodes]
+        edges = {ei: compact[ids] for ei, ids in edges.items()}
+        degenerate = {ei: int(compact[k]) for ei, k in degenerate.items()}
+        used_counts = {ei: len(v) - 1 for ei, v in edges.items() if ei not in degenerate}
+        return MeshResult(input_name=self.name, nodes=nodes_all[used], faces=done, edges=edges,
+                          edge_counts=used_counts, degenerate_edges=degenerate, failed=failed)
+
+
+# ---------------------------------------------------------------- (u, v) and orientation
 
 def _element_uv(conn, local, uv, pole_mask, surface, face):
     if len(conn) == 0:
@@ -850,127 +940,3 @@ def _orient(conn, corner_uv, nodes, face):
     conn[flip] = conn[flip][:, flip_order]
     corner_uv[flip] = corner_uv[flip][:, flip_order]
     return conn, corner_uv, int(flip.sum())
-
-
-def _chain(pieces_nodes, first_node, second_point, nodes):
-    """Join the node lists of an edge's pieces into one list starting at first_node."""
-    remaining = [list(p) for p in pieces_nodes]
-    order = [first_node]
-    cur = first_node
-    while remaining:
-        cands = []
-        for i, p in enumerate(remaining):
-            if p[0] == cur:
-                cands.append((i, p))
-            elif p[-1] == cur:
-                cands.append((i, p[::-1]))
-        if not cands:
-            return None
-        if len(cands) > 1 and len(order) == 1:
-            cands.sort(key=lambda c: np.linalg.norm(nodes[c[1][1]] - second_point))
-        i, p = cands[0]
-        order.extend(p[1:])
-        cur = p[-1]
-        remaining.pop(i)
-    return order
-
-
-def _assemble(shape, topo, pieces, face_plans, counts, data, name, tol, on_faces):
-    import FreeCAD
-    tags = data["node_tags"]
-    xyz = data["node_xyz"]
-    lookup = np.full(int(tags.max()) + 1, -1, dtype=np.int64)
-    lookup[tags] = np.arange(len(tags))
-    used = np.zeros(len(tags), dtype=bool)
-    for key, arr in data.items():
-        if key.startswith(("tri_", "quad_", "edge_")) and arr.size:
-            used[lookup[arr.ravel()]] = True
-    compact = np.full(len(tags), -1, dtype=np.int64)
-    compact[used] = np.arange(int(used.sum()))
-    nodes = xyz[used]
-
-    def ids(arr):
-        return compact[lookup[np.asarray(arr, dtype=np.int64)]]
-
-    def t_struct(fi):
-        return bool(topo[fi - 1]["structured"])
-
-    work = pieces.work
-    faces = {}
-    for fi, face in enumerate(shape.Faces, start=1):
-        ks = [k for k, o in enumerate(pieces.face_of) if o == fi]
-        tri = np.concatenate([ids(data["tri_%d" % k]).reshape(-1, 3) for k in ks])
-        quad = np.concatenate([ids(data["quad_%d" % k]).reshape(-1, 4) for k in ks])
-        node_ids = np.unique(np.concatenate([tri.ravel(), quad.ravel()]))
-        if len(node_ids) == 0:
-            raise MeshError("%s: gmsh made no elements on face %d" % (name, fi))
-        surface = face.Surface
-        pts = nodes[node_ids]
-        # coincident nodes on one face mean a folded grid
-        cell = np.round(pts / (100.0 * tol)).astype(np.int64)
-        _, first, repeats = np.unique(cell, axis=0, return_index=True, return_counts=True)
-        if (repeats > 1).any():
-            where = pts[first[np.argmax(repeats)]]
-            raise MeshError("%s: face %d: gmsh put %d nodes on top of others (one at %s)"
-                            % (name, fi, int((repeats - 1).sum()), np.round(where, 6).tolist()))
-        uv = np.array([surface.parameter(FreeCAD.Vector(*p)) for p in pts])
-        u0, u1, v0, v1 = face.ParameterRange
-        if surface.isUPeriodic():
-            uv[:, 0] = u0 + np.mod(uv[:, 0] - u0 + 1e-12, surface.UPeriod()) - 1e-12
-        if surface.isVPeriodic():
-            uv[:, 1] = v0 + np.mod(uv[:, 1] - v0 + 1e-12, surface.VPeriod()) - 1e-12
-        back = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in uv])
-        uv_error = float(np.linalg.norm(back - pts, axis=1).max())
-        pole_points = [e.Vertexes[0].Point for e in face.Edges if e.Degenerated]
-        pole_mask = np.zeros(len(node_ids), dtype=bool)
-        for pp in pole_points:
-            pole_mask |= np.linalg.norm(pts - np.array(tuple(pp)), axis=1) <= 10 * tol
-        local = np.full(len(nodes), -1, dtype=np.int64)
-        local[node_ids] = np.arange(len(node_ids))
-        tri_uv = _element_uv(tri, local, uv, pole_mask, surface, face)
-        quad_uv = _element_uv(quad, local, uv, pole_mask, surface, face)
-        tri, tri_uv, flipped_tri = _orient(tri, tri_uv, nodes, face)
-        quad, quad_uv, flipped_quad = _orient(quad, quad_uv, nodes, face)
-        flipped = flipped_tri + flipped_quad
-        if t_struct(fi) and 0 < flipped < len(tri) + len(quad):
-            # a transfinite grid turns all one way: some elements against the rest is a fold
-            raise FoldedGrid("%s: face %d: gmsh's structured grid is folded (%d of %d elements "
-                             "turn the other way)" % (name, fi, flipped, len(tri) + len(quad)), fi)
-        t = topo[fi - 1]
-        faces[fi] = FaceMesh(index=fi, structured=bool(t["structured"]),
-                             quads=bool(face_plans.get(fi, {}).get("quads", False)),
-                             tri=tri, quad=quad, node_ids=node_ids, node_uv=uv,
-                             tri_uv=tri_uv, quad_uv=quad_uv, pole_nodes=node_ids[pole_mask],
-                             pieces=len(ks), uv_error=uv_error, flipped=flipped)
-
-    edges, degenerate = {}, {}
-    for ei, edge in enumerate(shape.Edges, start=1):
-        if edge.Degenerated:
-            p = np.array(tuple(edge.Vertexes[0].Point))
-            d = np.linalg.norm(nodes - p, axis=1)
-            k = int(np.argmin(d))
-            if d[k] <= 10 * tol:
-                degenerate[ei] = k
-                edges[ei] = np.array([k], dtype=np.int64)
-            continue
-        ks = [k for k in pieces.pieces_of.get(ei, []) if "edge_%d" % k in data]
-        if not ks and ei not in on_faces:
-            continue                                   # a free edge: not meshed
-        if not ks:
-            raise MeshError("%s: edge %d has no counterpart in the meshed shape" % (name, ei))
-        parts = [ids(data["edge_%d" % k]) for k in ks]
-        if len(parts) == 1:
-            edges[ei] = parts[0]
-            continue
-        t0, t1 = edge.FirstParameter, edge.LastParameter
-        start = np.array(tuple(edge.valueAt(t0)))
-        first = int(np.argmin(np.linalg.norm(nodes - start, axis=1)))
-        second = np.array(tuple(edge.valueAt(t0 + (t1 - t0) / (2.0 * counts[ei]))))
-        chained = _chain(parts, first, second, nodes)
-        if chained is None:
-            raise MeshError("%s: the pieces of edge %d do not join up" % (name, ei))
-        edges[ei] = np.array(chained, dtype=np.int64)
-
-    used_counts = {ei: len(v) - 1 for ei, v in edges.items() if ei not in degenerate}
-    return MeshResult(input_name=name, nodes=nodes, faces=faces, edges=edges,
-                      edge_counts=used_counts, degenerate_edges=degenerate)

@@ -37,7 +37,8 @@ def mesh_edge_uses(result):
             for j in range(k):
                 a, b = conn[:, j], conn[:, (j + 1) % k]
                 for x, y in zip(np.minimum(a, b).tolist(), np.maximum(a, b).tolist()):
-                    uses.setdefault((x, y), []).append(fi)
+                    if x != y:          # the collapsed side of a quad [P, B, C, P] at a pole
+                        uses.setdefault((x, y), []).append(fi)
     return uses
 
 

@@ -1,0 +1,283 @@
+# SPDX-License-Identifier: LGPL-2.1-or-later
+"""The CAD edges discretised once for the whole shape, and each face's boundary as loops
+of those nodes in the face's own (u, v).
+
+Every face is then meshed on its own with its boundary nodes fixed (see mesher), so the
+shared boundaries conform by construction and one face's trouble stays with that face.
+
+    nodes, edge_ids, edge_params = discretise_edges(shape, counts)
+    loops = face_loops(face, edge_slot, edge_ids, edge_params)   # [Loop], outer wire first
+"""
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+
+def discretise_edges(shape, counts, index_of):
+    """Global nodes of the CAD vertices and edges.
+
+    counts {edge: elements}; index_of(edge) -> its EdgeN.  Returns (nodes (N, 3),
+    edge_ids {edge: node ids (n+1) in the edge's parameter order}, edge_params {edge:
+    parameters of those nodes}).  Nodes are equally spaced in arc length; a degenerate
+    edge (a pole) is its vertex repeated n+1 times."""
+    vertex_ids = {}
+    points = []
+    for v in shape.Vertexes:
+        vertex_ids.setdefault(v.hashCode(), []).append((v, len(points)))
+        points.append(tuple(v.Point))
+
+    def vertex_of(vertex):
+        for v, k in vertex_ids.get(vertex.hashCode(), ()):
+            if v.isSame(vertex):
+                return k
+        vertex_ids.setdefault(vertex.hashCode(), []).append((vertex, len(points)))
+        points.append(tuple(vertex.Point))
+        return len(points) - 1
+
+    edge_ids, edge_params = {}, {}
+    for ei, edge in enumerate(shape.Edges, start=1):
+        n = int(counts.get(ei, 1))
+        t0, t1 = edge.FirstParameter, edge.LastParameter
+        vs = edge.Vertexes
+        first = vertex_of(vs[0])
+        last = vertex_of(vs[-1]) if len(vs) > 1 else first
+        if edge.Degenerated:
+            edge_ids[ei] = np.full(n + 1, first, np.int64)
+            edge_params[ei] = np.linspace(t0, t1, n + 1)
+            continue
+        # (the first vertex of an edge is at its first parameter, also on reversed edges)
+        if (np.array(points[first]) - np.array(tuple(edge.valueAt(t0)))).dot(
+                np.array(points[first]) - np.array(tuple(edge.valueAt(t0)))) > \
+                (np.array(points[last]) - np.array(tuple(edge.valueAt(t0)))).dot(
+                np.array(points[last]) - np.array(tuple(edge.valueAt(t0)))):
+            first, last = last, first
+        length = edge.Length
+        params = [t0] + [edge.getParameterByLength(length * k / n) for k in range(1, n)] + [t1]
+        ids = [first]
+        for t in params[1:-1]:
+            ids.append(len(points))
+            points.append(tuple(edge.valueAt(t)))
+        ids.append(last)
+        edge_ids[ei] = np.array(ids, np.int64)
+        edge_params[ei] = np.array(params, float)
+    return np.array(points, float).reshape(-1, 3), edge_ids, edge_params
+
+
+@dataclass
+class Side:
+    edge: int              # EdgeN
+    ids: np.ndarray        # global node ids in the wire's direction
+    uv: np.ndarray         # (n+1, 2) on this face, same order
+    degenerate: bool
+
+
+@dataclass
+class Loop:
+    sides: list            # [Side] in the wire's order
+
+    def ids(self):
+        """Node ids round the loop, each corner once."""
+        return np.concatenate([s.ids[:-1] for s in self.sides])
+
+    def uv(self):
+        return np.concatenate([s.uv[:-1] for s in self.sides])
+
+
+class BoundaryError(ValueError):
+    """A face's boundary cannot be laid out in its parameter plane."""
+
+
+def face_loops(face, index_of, edge_ids, edge_params):
+    """The face's wires (outer first) as Loops of global nodes with their (u, v) from the
+    edges' curves on the face (p-curves: a seam's two uses get their two u, a pole its
+    segment of the parameter plane).  Raises BoundaryError when a wire does not close in
+    (u, v) or OCC gives no p-curve."""
+    outer = face.OuterWire
+    wires = [outer] + [w for w in face.Wires if not w.isSame(outer)]
+    loops = []
+    for w in wires:
+        try:
+            edges = w.OrderedEdges
+        except Exception as exc:        # a wire OCC cannot order
+            raise BoundaryError("wire cannot be ordered (%s)" % str(exc).strip()) from None
+        sides = []
+        for e in edges:
+            ei = index_of(e)
+            ids = edge_ids[ei]
+            params = edge_params[ei]
+            pc = face.curveOnSurface(e)
+            if pc is None:
+                raise BoundaryError("edge %d has no curve on the face" % ei)
+            curve = pc[0]
+            uv = np.array([_xy(curve.value(float(t))) for t in params])
+            if e.Orientation == "Reversed":
+                ids, uv = ids[::-1], uv[::-1]
+            sides.append(Side(ei, ids.copy(), uv, bool(e.Degenerated)))
+        _close(sides, face)
+        loops.append(Loop(sides))
+    return loops
+
+
+def _close(sides, face):
+    """Check that consecutive sides meet in (u, v), shifting whole periods where a
+    periodic surface's p-curves disagree by one."""
+    s = face.Surface
+    periods = (s.UPeriod() if s.isUPeriodic() else 0.0, s.VPeriod() if s.isVPeriodic() else 0.0)
+    u0, u1, v0, v1 = face.ParameterRange
+    scale = max(abs(u1 - u0), abs(v1 - v0), 1e-300)
+    for k in range(1, len(sides)):
+        gap = sides[k - 1].uv[-1] - sides[k].uv[0]
+        for axis in (0, 1):
+            if periods[axis] > 0:
+                shift = periods[axis] * round(gap[axis] / periods[axis])
+                sides[k].uv[:, axis] += shift
+    for k in range(len(sides)):
+        a, b = sides[k - 1], sides[k]
+        gap = np.abs(a.uv[-1] - b.uv[0]).max()
+        if gap > 1e-5 * scale:
+            raise BoundaryError("edges %d and %d do not meet in the face's parameters (gap %.3g)"
+                                % (a.edge, b.edge, gap))
+        if a.ids[-1] != b.ids[0]:
+            raise BoundaryError("edges %d and %d do not share their vertex" % (a.edge, b.edge))
+
+
+def metric_scales(face, uv):
+    """(su, sv): mean lengths per unit u and v over the given parameter points, so that
+    (su u, sv v) is a plane where the face's elements keep roughly their shape."""
+    du, dv = [], []
+    for u, v in uv[:: max(1, len(uv) // 24)]:
+        try:
+            d = face.Surface.getD1(float(u), float(v))
+            du.append(d[1].Length)
+            dv.append(d[2].Length)
+        except Exception:
+            continue
+    su = float(np.median(du)) if du else 1.0
+    sv = float(np.median(dv)) if dv else 1.0
+    # a pole or apex has zero length per unit there: keep the plane from collapsing
+    big = max(su, sv, 1e-300)
+    return max(su, 1e-3 * big), max(sv, 1e-3 * big)
+
+
+def transfinite_grid(loop, apex=None):
+    """A structured grid in (u, v) over a loop of 3 or 4 sides (transfinite interpolation
+    of its boundary nodes, which it keeps).  Returns (ids (n0+1, n1+1) with -1 inside,
+    uv (n0+1, n1+1, 2)) or raises BoundaryError.  A 3-sided loop collapses the corner
+    apex (the corner where sides apex-1 and apex meet) into the fourth side."""
+    sides = loop.sides
+    if len(sides) == 3:
+        k = 0 if apex is None else apex
+        s = [sides[(k + j) % 3] for j in range(3)]      # s0 starts at the corner
+        a_id, a_uv = s[0].ids[0], s[0].uv[0]
+        if len(s[0].ids) != len(s[2].ids):
+            raise BoundaryError("the sides at the collapsed corner have %d and %d elements"
+                                % (len(s[0].ids) - 1, len(s[2].ids) - 1))
+        bottom = (s[0].ids, s[0].uv)
+        right = (s[1].ids, s[1].uv)
+        top = (s[2].ids[::-1], s[2].uv[::-1])
+        m = len(s[1].ids)
+        left = (np.full(m, a_id), np.repeat(a_uv[None], m, axis=0))
+    elif len(sides) == 4:
+        s = sides
+        if len(s[0].ids) != len(s[2].ids) or len(s[1].ids) != len(s[3].ids):
+            raise BoundaryError("opposite sides have %s elements" % [len(x.ids) - 1 for x in s])
+        bottom = (s[0].ids, s[0].uv)
+        right = (s[1].ids, s[1].uv)
+        top = (s[2].ids[::-1], s[2].uv[::-1])
+        left = (s[3].ids[::-1], s[3].uv[::-1])
+    else:
+        raise BoundaryError("%d sides" % len(sides))
+    n0, n1 = len(bottom[0]) - 1, len(right[0]) - 1
+    ids = np.full((n0 + 1, n1 + 1), -1, np.int64)
+    ids[:, 0], ids[:, -1] = bottom[0], top[0]
+    ids[0, :], ids[-1, :] = left[0], right[0]
+    xi = np.linspace(0.0, 1.0, n0 + 1)[:, None, None]
+    eta = np.linspace(0.0, 1.0, n1 + 1)[None, :, None]
+    B, T = bottom[1][:, None, :], top[1][:, None, :]
+    L, R = left[1][None, :, :], right[1][None, :, :]
+    p00, p10, p01, p11 = bottom[1][0], bottom[1][-1], top[1][0], top[1][-1]
+    uv = ((1 - eta) * B + eta * T + (1 - xi) * L + xi * R
+          - ((1 - xi) * (1 - eta) * p00 + xi * (1 - eta) * p10 + (1 - xi) * eta * p01 + xi * eta * p11))
+    # the boundary exactly as given
+    uv[:, 0], uv[:, -1], uv[0, :], uv[-1, :] = bottom[1], top[1], left[1], right[1]
+    return ids, uv
+
+
+def grid_quads(ids):
+    """Quads [(i,j), (i+1,j), (i+1,j+1), (i,j+1)] of a grid of node numbers (same shape as
+    ids; the caller numbers the interior)."""
+    a = ids[:-1, :-1].ravel()
+    b = ids[1:, :-1].ravel()
+    c = ids[1:, 1:].ravel()
+    d = ids[:-1, 1:].ravel()
+    return np.stack([a, b, c, d], axis=1)
+
+
+def grid_corner_uv(uv):
+    """(Q, 4, 2) corner (u, v) of the grid's quads, in grid_quads' order."""
+    return np.stack([uv[:-1, :-1].reshape(-1, 2), uv[1:, :-1].reshape(-1, 2),
+                     uv[1:, 1:].reshape(-1, 2), uv[:-1, 1:].reshape(-1, 2)], axis=1)
+
+
+def tidy_collapsed(quad, corner_uv):
+    """Quads with two equal neighbouring corners (a pole row or a collapsed corner) as
+    [P, B, C, P], the form the patches expect; returns (quads, corner uv, collapsed mask).
+    Quads with more than two equal corners are dropped (zero area)."""
+    if len(quad) == 0:
+        return quad, corner_uv, np.zeros(0, bool)
+    distinct = np.array([len(set(q)) for q in quad.tolist()])
+    keep = distinct >= 3
+    quad, corner_uv = quad[keep], corner_uv[keep]
+    same = quad == np.roll(quad, -1, axis=1)          # corner k equals corner k+1
+    collapsed = same.any(axis=1)
+    # rotate so that the repeated pair sits at positions 3 and 0
+    k = np.argmax(same, axis=1)                        # pair (k, k+1) -> (3, 0)
+    shift = np.where(collapsed, (k + 1) % 4, 0)
+    rows = np.arange(len(quad))[:, None]
+    order = (np.arange(4)[None, :] + shift[:, None]) % 4
+    return quad[rows, order], corner_uv[rows, order], collapsed
+
+
+def _unit(v):
+    n = np.linalg.norm(v, axis=-1, keepdims=True)
+    return v / np.where(n > 0, n, 1.0)
+
+
+def min_angle_deg(points, tri):
+    """Smallest interior angle of each triangle (degrees)."""
+    if len(tri) == 0:
+        return np.zeros(0)
+    p = points[tri]
+    out = np.full(len(tri), 180.0)
+    for k in range(3):
+        a = _unit(p[:, (k + 1) % 3] - p[:, k])
+        b = _unit(p[:, (k + 2) % 3] - p[:, k])
+        out = np.minimum(out, np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", a, b), -1, 1))))
+    return out
+
+
+def quad_quality(points, quad):
+    """(smallest corner angle, largest corner angle) of each quad, degrees; collapsed
+    quads [P, B, C, P] are measured as their triangle."""
+    if len(quad) == 0:
+        return np.zeros(0), np.zeros(0)
+    p = points[quad]
+    lo = np.full(len(quad), 180.0)
+    hi = np.zeros(len(quad))
+    collapsed = quad[:, 0] == quad[:, 3]
+    for k in range(4):
+        a = p[:, (k + 1) % 4] - p[:, k]
+        b = p[:, (k + 3) % 4] - p[:, k]
+        ok = (np.linalg.norm(a, axis=1) > 0) & (np.linalg.norm(b, axis=1) > 0)
+        ang = np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", _unit(a), _unit(b)), -1, 1)))
+        lo = np.where(ok, np.minimum(lo, ang), lo)
+        hi = np.where(ok, np.maximum(hi, ang), hi)
+    if collapsed.any():
+        tri_lo = min_angle_deg(points, quad[collapsed][:, :3])
+        lo[collapsed] = tri_lo
+    return lo, hi
+
+
+def _xy(p):
+    return (p.x, p.y)
