@@ -116,6 +116,7 @@ def convert(source, options=None, name=None):
     timer.lap("recognise")
 
     plan = _Plan(shape, infos, options, name)
+    plan.face_map = face_map         # numbers in messages are the file's own
     timer.lap("size")
     model = None
     for refine_pass in range(options.refine_passes + 1):
@@ -141,6 +142,9 @@ def convert(source, options=None, name=None):
     timer.lap("verify")
 
     faces = plan.face_records(face_map, prep)
+    quality = _element_quality(model)
+    for f, fi in zip(faces, plan.record_faces):
+        f.update(quality.get(fi, {"quads": 0, "triangles": 0}))
     model.faces = [{k: f[k] for k in ("index", "type", "params", "flipped", "measured", "status")}
                    for f in faces]
     model.source = name
@@ -162,6 +166,32 @@ def convert(source, options=None, name=None):
     rep = report_mod.build(name, options, faces, totals, timer.timings)
     _progress(options, "%s: done" % name, 1.0)
     return Result(model=model, report=rep, exit_code=0 if not failed else 1, timings=timer.timings)
+
+
+def _element_quality(model):
+    """{face: {quads, triangles, min_angle_deg, max_angle_deg}} of the corner nodes'
+    elements as written (collapsed quads [P, B, C, P] count as quads, measured as their
+    triangle): the element-quality figures of the report (docs/meshing.md)."""
+    from NagataWB.meshing.boundary import min_angle_deg, quad_quality
+    out = {}
+    nodes = model.nodes
+    for kind in model.KINDS:
+        b = model.blocks[kind]
+        if not len(b["conn"]):
+            continue
+        if kind == "tri":
+            lo, hi = min_angle_deg(nodes, b["conn"]), None
+        else:
+            lo, hi = quad_quality(nodes, b["conn"])
+        for fi in np.unique(b["face"]).tolist():
+            sel = b["face"] == fi
+            rec = out.setdefault(int(fi), {"quads": 0, "triangles": 0, "min_angle_deg": 180.0,
+                                           "max_angle_deg": 0.0})
+            rec["quads" if kind == "quad" else "triangles"] += int(sel.sum())
+            rec["min_angle_deg"] = round(min(rec["min_angle_deg"], float(lo[sel].min())), 3)
+            if hi is not None:
+                rec["max_angle_deg"] = round(max(rec["max_angle_deg"], float(hi[sel].max())), 3)
+    return out
 
 
 def _max(values):
@@ -187,6 +217,13 @@ def shape_topology(shape):
 
 # a patch normal this far from the surface's is a fold of the patch, not an approximation error
 FOLD_DEG = 30.0
+# element size growth away from a plane's boundary (size = boundary spacing + this x distance)
+PLANE_GRADING = 0.5
+# a structured face whose paired count exceeds what its edges need by this factor (and
+# slack) is meshed freely: the chain of grids carrying that count stops there
+CHAIN_RATIO, CHAIN_SLACK = 3.0, 8
+# a graded plane's edge spacing at most this times the size grown from the rest of its boundary
+QUALITY_JUMP = 2.0
 
 
 class _Plan:
@@ -210,6 +247,9 @@ class _Plan:
         self.unstructured = {f["index"] for f in mesher.face_topology(shape, everything) if not f["structured"]}
         self.fallbacks = set()   # structured faces re-meshed unstructured after folding
         self.routes = {}         # face -> (mesher route, [(route, why it failed)])
+        self.chain_broken = set()  # structured faces meshed freely to stop a chain of counts
+        self.quality_raised = {}   # edge -> count raised for a graded plane's element quality
+        self.count_sources, self.estimates, self.own_requests = {}, {}, {}
         self.mesh_failed = {}    # face -> why no mesher route could mesh it
         self.history = {}        # face -> worst tolerance ratio of each pass
         self.frozen = set()      # faces whose refinement stopped helping
@@ -245,6 +285,7 @@ class _Plan:
         from NagataWB.errors import CapExceeded
         requests = {}
         face_plans = {}
+        self.own_requests = own = {}     # (face, edge) -> what the face's own rule asks
         for fi, info in enumerate(self.infos, start=1):
             sz = self.sizings[fi]
             steps = {k: v / self.refinement[fi] for k, v in sizing.face_steps(info, sz).items()}
@@ -252,7 +293,8 @@ class _Plan:
                 pts = self.edge_samples.get(ei)
                 if pts is None:
                     continue
-                requests[ei] = max(requests.get(ei, 1), self._edge_request(fi, ei, info, steps, pts))
+                own[(fi, ei)] = max(own.get((fi, ei), 1), self._edge_request(fi, ei, info, steps, pts))
+                requests[ei] = max(requests.get(ei, 1), own[(fi, ei)])
             # triangles on quad-ruled faces are the seed's four triangles per quad
             split = sz.element == "tri" and info.kind != "sphere"
             quads = sz.element == "quad" or split
@@ -262,6 +304,12 @@ class _Plan:
                 quads = False
             face_plans[fi] = {"quads": quads, "structured": fi not in self.unstructured,
                               "size": sizing.face_element_size(info, steps)}
+            if info.kind == "plane" and fi in self.unstructured:
+                # a plane is exact with any mesh: its boundary nodes as the neighbours need
+                # them, the interior growing away from them (recombined quads are exact
+                # on a plane too, and half as many)
+                face_plans[fi] = {"quads": self.options.elements != "tri", "structured": False,
+                                  "size": None, "grading": PLANE_GRADING}
         for ei, n in self.count_floor.items():
             requests[ei] = max(requests.get(ei, 1), n)
         for ei, n in self.sharp_requests.items():
@@ -272,7 +320,11 @@ class _Plan:
         # size, else the elements next to a one-element edge are slivers across the face;
         # a face that folded also gets no element larger than the finest spacing on its
         # curved boundary edges (slivers fold where a curved boundary bulges)
+        self._break_chains(face_plans, requests)
+        self._graded_plane_edges(face_plans, requests)
         for fi in sorted(self.unstructured):
+            if face_plans[fi].get("grading"):
+                continue                 # a plane: no size of its own to push onto its edges
             edges = [ei for ei in set(self.face_edges[fi]) if ei in self.edge_samples]
             # (only on faces that folded: elsewhere it would push counts into neighbours
             # and change their element shapes, on a torus for the worse)
@@ -285,11 +337,18 @@ class _Plan:
             for ei in edges:
                 n = int(math.ceil(self.shape.Edges[ei - 1].Length / size - 1e-9))
                 requests[ei] = max(requests.get(ei, 1), n)
-        estimate = self._estimate(requests)
+        estimate, per_face, counts = self._estimate(face_plans, requests)
+        self.count_sources = self._count_sources(counts, requests)
+        self.estimates = per_face
         if estimate > self.options.max_patches:
-            raise CapExceeded("%s: the tolerance needs about %d patches, more than the cap of %d "
+            worst = max(per_face, key=per_face.get)
+            edge = max(set(self.face_edges[worst]), key=lambda e: counts.get(e, 1))
+            raise CapExceeded("%s: the tolerance needs about %d patches, more than the cap of %d; "
+                              "face %d (%s) alone about %d, its edge %d with %d elements (%s) "
                               "(raise --max-patches or loosen the tolerance)"
-                              % (self.name, estimate, self.options.max_patches))
+                              % (self.name, estimate, self.options.max_patches,
+                                 self.face_map[worst - 1], self.infos[worst - 1].kind, per_face[worst],
+                                 edge, counts.get(edge, 1), self.count_sources[worst]))
         return face_plans, requests
 
     def _edge_request(self, fi, ei, info, steps, pts):
@@ -302,12 +361,121 @@ class _Plan:
             uv = self.edge_uv[(fi, ei)]
         return sizing.edge_request(info, steps, pts, uv)
 
-    def _estimate(self, requests):
-        total = 0
+    def _planned(self, face_plans, requests):
+        """The mesher's own reconciled counts for these plans (one place: mesher.plan_counts)."""
+        from NagataWB.meshing import mesher
+        topo = mesher.face_topology(self.shape, face_plans)
+        return topo, mesher.plan_counts(self.shape, topo, face_plans, requests, self.name)
+
+    def _break_chains(self, face_plans, requests):
+        """Structured faces whose paired counts come from far along a chain of grids (a
+        tiny edge, a fine neighbour), not from what the face or its edges need, are meshed
+        freely instead: the chain stops there."""
+        for _ in range(8):
+            topo, counts = self._planned(face_plans, requests)
+            broken = []
+            for f in topo:
+                if not f["structured"]:
+                    continue
+                e = f["edges"]
+                pairs = [(e[0], e[2]), (e[1], e[3])] if len(e) == 4 else [(a, b) for a in e for b in e if a < b]
+                for a, b in pairs:
+                    need = max(requests.get(a, 1), requests.get(b, 1))
+                    if counts.get(a, 1) > max(CHAIN_RATIO * need, need + CHAIN_SLACK) or \
+                            counts.get(b, 1) > max(CHAIN_RATIO * need, need + CHAIN_SLACK):
+                        broken.append(f["index"])
+                        break
+            if not broken:
+                return
+            for fi in broken:
+                self.unstructured.add(fi)
+                self.chain_broken.add(fi)
+                face_plans[fi]["structured"] = False
+                if self.options.elements != "quad" and self.infos[fi - 1].kind != "plane":
+                    face_plans[fi]["quads"] = False
+                if self.infos[fi - 1].kind == "plane":
+                    face_plans[fi].update(quads=self.options.elements != "tri", size=None,
+                                          grading=PLANE_GRADING)
+
+    def _graded_plane_edges(self, face_plans, requests):
+        """Edges of graded planes no coarser than the grading allows where they run: the
+        size gmsh grows from the rest of the boundary (spacing + grading x distance),
+        times QUALITY_JUMP.  Without it a long one-element edge beside a fine hole
+        leaves slivers between them (the plane's quality floor, docs/meshing.md)."""
+        for fi, plan in face_plans.items():
+            if not plan.get("grading"):
+                continue
+            g = plan["grading"]
+            edges = [ei for ei in set(self.face_edges[fi]) if ei in self.edge_samples]
+            pts, spacing, owner = [], [], []
+            for ei in edges:
+                e = self.shape.Edges[ei - 1]
+                n = requests.get(ei, 1)
+                p = np.array([tuple(v) for v in e.discretize(n + 1)])
+                pts.append(p)
+                spacing.append(np.full(len(p), e.Length / n))
+                owner.append(np.full(len(p), ei))
+            if len(edges) < 2:
+                continue
+            pts, spacing, owner = np.concatenate(pts), np.concatenate(spacing), np.concatenate(owner)
+            for ei in edges:
+                e = self.shape.Edges[ei - 1]
+                other = owner != ei
+                samples = self.edge_samples[ei]
+                d = np.linalg.norm(samples[:, None, :] - pts[None, other, :], axis=2)
+                h = (spacing[other][None, :] + g * d).min(axis=1).min()
+                n = int(math.ceil(e.Length / (QUALITY_JUMP * h) - 1e-9))
+                if n > requests.get(ei, 1):
+                    requests[ei] = n
+                    self.quality_raised[ei] = n
+
+    def _estimate(self, face_plans, requests):
+        """(total, {face: patches}, counts): patches each face will get, from the counts the
+        mesher will use: a grid's n0 x n1, a free face's area over its element size, a
+        graded plane about twice its boundary nodes."""
+        topo, counts = self._planned(face_plans, requests)
+        per_face = {}
+        for f in topo:
+            fi = f["index"]
+            edges = set(self.face_edges[fi])
+            boundary = sum(counts.get(e, 1) for e in edges)
+            if f["structured"]:
+                e = f["edges"]
+                n = counts.get(e[0], 1) * counts.get(e[1], 1)
+            elif face_plans[fi].get("size"):
+                h = face_plans[fi]["size"]
+                n = max(boundary, int(2.3 * self.shape.Faces[fi - 1].Area / (h * h)))
+            else:
+                n = 2 * boundary
+            per_face[fi] = n
+        return sum(per_face.values()), per_face, counts
+
+    def _count_sources(self, counts, requests):
+        """{face: what fixed its largest count}: its own rule, a neighbour's rule on a
+        shared edge, or the pairing of a structured chain (or the mesher's floors)."""
+        out = {}
         for fi, edges in self.face_edges.items():
-            counts = sorted((requests.get(e, 1) for e in set(edges)), reverse=True)
-            total += counts[0] * (counts[1] if len(counts) > 1 else 1)
-        return total
+            worst, why = 1.0, "rule"
+            for ei in set(edges):
+                c = counts.get(ei, 1)
+                mine = self.own_requests.get((fi, ei), 1)
+                if c <= mine:
+                    continue
+                ratio = c / mine
+                if ratio <= worst:
+                    continue
+                worst = ratio
+                askers = [f for f in self.edge_faces.get(ei, ()) if self.own_requests.get((f, ei), 1) >= c]
+                if askers:
+                    why = "neighbour (face %d's rule on edge %d)" % (self.face_map[askers[0] - 1], ei)
+                elif ei in self.quality_raised and c <= self.quality_raised[ei]:
+                    why = "quality (edge %d of a graded plane)" % ei
+                elif c <= requests.get(ei, 1):
+                    why = "sharp edge or refinement (edge %d)" % ei
+                else:
+                    why = "pairing (edge %d, a structured chain)" % ei
+            out[fi] = why
+        return out
 
     def mesh(self, face_plans, edge_counts):
         from NagataWB.meshing import mesher
@@ -538,13 +706,17 @@ class _Plan:
                 "mesh": "unstructured" if fi in self.unstructured else "structured",
                 "fallback": fi in self.fallbacks,
                 "route": route if fi not in self.mesh_failed else None,
+                "counts_fixed_by": self.count_sources.get(fi, "rule"),
+                "chain_broken": fi in self.chain_broken,
+                "estimated_patches": self.estimates.get(fi),
                 "route_attempts": [list(a) for a in attempts],
                 "predicted": dict(sz.predicted), "measured": meas,
                 "status": "ok" if ratio <= 1.0 and fi not in self.mesh_failed else "failed"})
             if fi in self.mesh_failed:
                 records[-1]["reason"] = "not meshed: " + self.mesh_failed[fi]
-        records.sort(key=lambda r: r["index"])
-        return records
+        order = sorted(range(len(records)), key=lambda k: records[k]["index"])
+        self.record_faces = [k + 1 for k in order]     # the shape's face of each record
+        return [records[k] for k in order]
 
 
 def _apex_quads(cone, nodes, tri, quad, quad_uv, tri_uv, size):

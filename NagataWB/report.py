@@ -36,17 +36,20 @@ def to_markdown(report):
                 "refine_passes", "status"):
         if key in tot:
             lines.append("| %s | %s |" % (key, _fmt(tot[key])))
-    lines += ["", "| face | type | rule | elements | counts | predicted radial % | measured radial % "
+    lines += ["", "| face | type | rule | quads | triangles | counts | counts fixed by | route "
+              "| min angle deg | predicted radial % | measured radial % "
               "| predicted normal deg | measured normal deg | measured distance | status |",
-              "|---|---|---|---|---|---|---|---|---|---|---|"]
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
     for f in report["faces"]:
         pred = f.get("predicted") or {}
         meas = f.get("measured") or {}
         counts = ", ".join("%s %s" % kv for kv in (f.get("counts") or {}).items())
-        lines.append("| %d | %s | %s | %s %s | %s | %s | %s | %s | %s | %s | %s |" % (
-            f["index"], f["type"], f.get("rule", "-"), f.get("patches", "-"), f.get("element", ""),
-            counts or "-", _fmt(pred.get("max_abs_radial_percent")), _fmt(meas.get("max_radial_percent")),
-            _fmt(pred.get("max_normal_deg")), _fmt(meas.get("max_normal_deg")),
-            _fmt(meas.get("max_distance")), f["status"]))
+        status = f["status"] if not f.get("reason") else "%s: %s" % (f["status"], f["reason"])
+        lines.append("| %d | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s | %s |" % (
+            f["index"], f["type"], f.get("rule", "-"), f.get("quads", "-"), f.get("triangles", "-"),
+            counts or "-", f.get("counts_fixed_by", "-"), f.get("route") or "-",
+            _fmt(f.get("min_angle_deg")), _fmt(pred.get("max_abs_radial_percent")),
+            _fmt(meas.get("max_radial_percent")), _fmt(pred.get("max_normal_deg")),
+            _fmt(meas.get("max_normal_deg")), _fmt(meas.get("max_distance")), status))
     lines += ["", "Time per stage (s): " + ", ".join("%s %.3f" % kv for kv in report["timings_s"].items()), ""]
     return "\n".join(lines)

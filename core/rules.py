@@ -370,7 +370,27 @@ def _search(evaluate, guess, tol, lower=1, known_pass=None, limit=100000):
             base = found.get(hi_pass)
             guess = hi_pass - 1 if base is None else int(np.ceil(hi_pass * tol.growth(base)))
             guess = min(max(guess, lo_fail + 2), hi_pass - 1)
-    raise ValueError("tolerance: element count search did not converge")
+    # the extrapolation keeps missing (errors that do not fall smoothly with k, as on a
+    # thin torus): plain doubling, then bisection, assuming only that they fall
+    k = lo_fail + 1
+    while hi_pass is None:
+        e = found[k] if k in found else evaluate([k])[0]
+        found[k] = e
+        if tol.passes(e):
+            hi_pass = k
+        else:
+            lo_fail, k = k, 2 * k
+            if k > limit:
+                raise ValueError("tolerance: not reachable with fewer than %d elements per direction" % limit)
+    while hi_pass - lo_fail > 1:
+        k = (lo_fail + hi_pass) // 2
+        e = found[k] if k in found else evaluate([k])[0]
+        found[k] = e
+        if tol.passes(e):
+            hi_pass = k
+        else:
+            lo_fail = k
+    return hi_pass, found.get(hi_pass) or evaluate([hi_pass])[0]
 
 
 # ---------------------------------------------------------------- sizing
