@@ -7,16 +7,21 @@
 
 Exit codes: 0 every face of every input meets the tolerance; 1 outputs written but some
 face misses it (the report says which); 2 bad input, option or output (one line on
-standard error naming the input and the cause; nothing written for that input).
+standard error naming the input and the cause; nothing written for that input); 3 a
+readable input could not be converted (a crash, also below Python, or an internal error:
+one line naming the input and the stage; nothing written for that input).
 The worst code over all inputs is returned; a failing input does not stop the others.
 """
 import argparse
 import math
 import os
+import signal
 import sys
 import time
 
-EXIT_OK, EXIT_TOLERANCE, EXIT_INPUT = 0, 1, 2
+from NagataWB import childproc
+
+EXIT_OK, EXIT_TOLERANCE, EXIT_INPUT, EXIT_INTERNAL = 0, 1, 2, 3
 
 
 class _Parser(argparse.ArgumentParser):
@@ -121,8 +126,9 @@ def options_from_args(args, progress=None):
                    max_patches=args.max_patches, mesh_timeout=args.mesh_timeout, progress=progress)
 
 
-def convert_one(args, inp):
-    """Convert one input and write its outputs. Returns (exit code, summary dict, message)."""
+def convert_one(args, inp, on_stage=None):
+    """Convert one input and write its outputs. Returns (exit code, summary dict, message).
+    on_stage(text) is told each stage as it starts ("meshing (pass 1)", "writing vtu")."""
     from NagataWB.exporters import export, output
     from NagataWB import report
     from NagataWB.errors import NagataError
@@ -132,14 +138,17 @@ def convert_one(args, inp):
         paths = output_paths(args, inp)
         for p in paths.values():
             output.check_target(p, args.force)
-        progress = None
-        if not args.quiet:
-            def progress(message, fraction):
+        def progress(message, fraction):
+            if on_stage is not None:
+                on_stage(message.split(": ", 1)[-1])
+            if not args.quiet:
                 sys.stderr.write("[%3d%%] %s\n" % (round(100 * fraction), message))
                 sys.stderr.flush()
         result = convert(inp, options_from_args(args, progress))
         numbers = {"first_node": getattr(args, "first_node", None), "first_element": getattr(args, "first_element", None)}
         for fmt in args.formats:
+            if on_stage is not None:
+                on_stage("writing " + fmt)
             export.export(result.model, fmt, paths[fmt], force=args.force,
                           **(numbers if fmt in export.NUMBERED else {}))
         output.write_text(paths["report.json"], report.to_json(result.report), force=args.force)
@@ -147,7 +156,7 @@ def convert_one(args, inp):
     except NagataError as exc:
         return exc.exit_code, None, str(exc)
     except Exception as exc:  # a defect of ours: still one line, still this input only
-        return EXIT_INPUT, None, "%s: internal error: %s: %s" % (inp, type(exc).__name__, exc)
+        return EXIT_INTERNAL, None, "%s: internal error: %s: %s" % (inp, type(exc).__name__, exc)
     tot = result.report["totals"]
     summary = {"input": inp, "faces": tot["faces"], "patches": tot["patches"],
                "max_radial_percent": tot["max_radial_percent"], "max_normal_deg": tot["max_normal_deg"],
@@ -160,9 +169,126 @@ def convert_one(args, inp):
     return result.exit_code, summary, msg
 
 
-def _worker(payload):
-    args, inp = payload
-    return convert_one(args, inp)
+def _serve(conn, args, parent, crash_log):
+    """A per-input worker process: converts the inputs the parent sends, one at a time,
+    telling it each stage, so that a crash below Python (no handler runs) costs that
+    input only and the parent can say where it happened."""
+    childproc.die_with_parent()
+    if os.getppid() != parent:
+        os._exit(1)
+    from NagataWB.cadinput import cad
+    cad.import_freecad()
+    # a crash's Python stack goes to crash_log, not between the converter's lines on stderr
+    childproc.unhandle_crashes(open(crash_log, "w"))
+    # test hook, honoured only under pytest: segv@STAGE[@INPUT] segfaults this worker when
+    # a stage starting with STAGE begins (on the input of that base name only)
+    fault = os.environ.get("NAGATA_CONVERT_FAULT", "") if os.environ.get("PYTEST_CURRENT_TEST") else ""
+    _, fault_stage, fault_input = (fault.split("@") + ["", ""])[:3]
+    current = [None]
+
+    def on_stage(stage):
+        conn.send(("stage", stage))
+        if fault_stage and stage.startswith(fault_stage) \
+                and fault_input in ("", os.path.basename(current[0])):
+            os.kill(os.getpid(), signal.SIGSEGV)
+
+    while True:
+        current[0] = conn.recv()
+        if current[0] is None:
+            return
+        conn.send(("done", convert_one(args, current[0], on_stage)))
+
+
+def _convert_isolated(args):
+    """convert_one for every input, in up to --jobs worker processes (_serve): an input
+    whose worker dies is reported with the stage it died in, and a new worker takes the
+    inputs left.  Returns the results in input order."""
+    import multiprocessing
+    import shutil
+    import tempfile
+    from multiprocessing.connection import wait
+    if childproc.can_fork():
+        # a fork starts no interpreter and has numpy and the exporters loaded already:
+        # about 0.01 s per worker against 0.15 s for a new /usr/bin/python3
+        ctx = multiprocessing.get_context("fork")
+    else:
+        ctx = multiprocessing.get_context("spawn")
+        ctx.set_executable(python_interpreter())
+    todo = list(enumerate(args.inputs))
+    results = [None] * len(args.inputs)
+    workers = []     # [process, connection, (index, input) or None, stage, crash log]
+    logs = tempfile.mkdtemp(prefix="nagata-cli-")
+
+    def start():
+        log = os.path.join(logs, "crash%d.log" % len(os.listdir(logs)))
+        here, there = ctx.Pipe()
+        proc = ctx.Process(target=_serve, args=(there, args, os.getpid(), log), daemon=True)
+        proc.start()
+        there.close()
+        workers.append([proc, here, None, None, log])
+
+    def receive(w):
+        kind, value = w[1].recv()
+        if kind == "stage":
+            w[3] = value
+        else:
+            results[w[2][0]], w[2] = value, None
+
+    def died(w):
+        proc, conn, job, stage, log = w
+        proc.join()
+        conn.close()
+        workers.remove(w)
+        if job is None:
+            return
+        how = childproc.Outcome(proc.exitcode, "").died() or "ended without a result"
+        try:
+            with open(log, errors="replace") as fh:
+                site = childproc.crash_site(fh.read())
+        except OSError:
+            site = ""
+        stage = stage or "starting"
+        results[job[0]] = (EXIT_INTERNAL, None, "%s: the converter %s while %s%s; %s" % (
+            job[1], how, stage, " (%s)" % site if site else "",
+            "the outputs already complete are kept" if stage.startswith("writing")
+            else "nothing written for it"))
+
+    try:
+        while todo or any(w[2] is not None for w in workers):
+            while todo and len(workers) < args.jobs \
+                    and sum(w[2] is None for w in workers) < len(todo):
+                start()
+            for w in workers:
+                if w[2] is None and todo:
+                    w[2], w[3] = todo.pop(0), None
+                    w[1].send(w[2][1])
+            by_key = {}
+            for w in workers:
+                by_key[w[1]] = by_key[w[0].sentinel] = w
+            for ready in wait(list(by_key)):
+                w = by_key[ready]
+                if w not in workers:
+                    continue
+                try:
+                    while w[1].poll():    # what it sent before it ended comes first
+                        receive(w)
+                except (EOFError, OSError):
+                    died(w)
+                    continue
+                if ready is w[0].sentinel:
+                    died(w)
+    finally:
+        for w in workers:
+            try:
+                w[1].send(None)
+            except OSError:
+                pass
+        for w in workers:
+            w[0].join(timeout=5)
+            if w[0].is_alive():
+                w[0].kill()
+        shutil.rmtree(logs, ignore_errors=True)
+    return results
 
 
 def summary_table(summaries):
@@ -199,15 +325,7 @@ def run_convert(args):
     if clash:
         sys.stderr.write("nagata: error: inputs %s share the output name %s\n" % (" and ".join(clash[0]), _stem(clash[0][0])))
         return EXIT_INPUT
-    if args.jobs > 1 and len(args.inputs) > 1:
-        import multiprocessing
-        from concurrent.futures import ProcessPoolExecutor
-        ctx = multiprocessing.get_context("spawn")
-        ctx.set_executable(python_interpreter())
-        with ProcessPoolExecutor(max_workers=args.jobs, mp_context=ctx) as pool:
-            results = list(pool.map(_worker, [(args, inp) for inp in args.inputs]))
-    else:
-        results = [convert_one(args, inp) for inp in args.inputs]
+    results = _convert_isolated(args)
     worst = 0
     summaries = []
     for inp, (code, summary, msg) in zip(args.inputs, results):
@@ -218,7 +336,7 @@ def run_convert(args):
             summaries.append(summary)
     if summaries:
         print(summary_table(summaries))
-    failed = [inp for inp, r in zip(args.inputs, results) if r[0] == EXIT_INPUT]
+    failed = [inp for inp, r in zip(args.inputs, results) if r[0] >= EXIT_INPUT]
     if failed and len(args.inputs) > 1:
         sys.stderr.write("nagata: %d of %d inputs failed: %s\n" % (len(failed), len(args.inputs), ", ".join(failed)))
     return worst

@@ -9,7 +9,7 @@ import os
 import re
 import sys
 
-from NagataWB.errors import InputError
+from NagataWB.errors import InputError, InternalError
 
 FREECAD_LIBS = ("/usr/lib/freecad-python3/lib", "/usr/lib/freecad/lib")
 
@@ -263,6 +263,11 @@ def _adopt_neighbour_edges(face, donors, tol, free_keys):
         return face
     try:
         rebuilt = Part.Face(face.Surface, wires)
+        # a rebuilt face that bounds nothing like the original is no use, and validating
+        # it can crash OpenCASCADE (SIGSEGV on an extrusion face of gmsh_mesh_T106_V3.step,
+        # area 0 before validate()); a reversed wire only turns the sign, validate fixes it
+        if not abs(abs(rebuilt.Area) - face.Area) <= 0.5 * face.Area:
+            return face
         rebuilt.validate()
     except Exception:
         return face
@@ -347,16 +352,16 @@ def _oriented_shells(faces):
     return shells, loose, consistent
 
 
-def _sew(faces, tol):
-    """Sew faces: OpenCASCADE's sewing first (it also orients), then edge sharing within
-    tol for what it left free.  Returns (compound of shells and loose faces, info)."""
+def _sew(faces, tol, share=True):
+    """Sew faces: OpenCASCADE's sewing first (it also orients), then (share) edge sharing
+    within tol for what it left free.  Returns (compound of shells and loose faces, info)."""
     _, Part = import_freecad()
     sewn = Part.Compound([f.copy() for f in faces])
     sewn.sewShape()
     if len(sewn.Faces) != len(faces):
         sewn = Part.Compound([f.copy() for f in faces])
     free = _free_edges(sewn)
-    if not free:
+    if not free or not share:
         return sewn, {}
     # planes rebuild on any boundary: let them adopt last; else try the other way round
     by_kind = sorted(range(len(sewn.Faces)),
@@ -380,27 +385,63 @@ def _flipped(faces, face_map, old_faces):
                   if not _normal_agrees(old_faces[face_map[k] - 1], f))
 
 
-def prepare_shape(shape, sew_tolerance=None):
+# Ways of preparing a shape, from the most to the least work done on it; each one is the
+# fallback of the one before when that one dies or fails (cadinput/prep_worker.py):
+#   sewn      OpenCASCADE's sewing, then free edges rebuilt on their neighbours' edges
+#   occ-sewn  OpenCASCADE's sewing only (the edge rebuilding is what crashed OCC on
+#             gmsh_mesh_T106_V3.step: Face.validate() of a rebuilt face, SIGSEGV)
+#   unsewn    the shells and solids as read, oriented; loose faces stay loose
+#   faces     every face on its own, as the file has it: nothing but copies
+ROUTES = ("sewn", "occ-sewn", "unsewn", "faces")
+
+
+def prepare_shape(shape, sew_tolerance=None, route="sewn"):
     """Sew loose faces, orient shells consistently, make closed shells outward solids.
 
-    `shape` is a Part.Shape or a list of faces.  Returns (shape, face_map, info):
-    face_map[k] is the 1-based number, in the input's `.Faces`, of face k (0-based) of the
-    returned shape; info reports what was done: sewn, sew_tolerance, n_faces, n_shells,
-    n_solids, closed, consistent, n_free_edges, n_free_faces, flipped_faces (input numbers
-    whose normal was turned), size (bounding-box diagonal)."""
+    `shape` is a Part.Shape or a list of faces; `route` one of ROUTES.  Returns (shape,
+    face_map, info): face_map[k] is the 1-based number, in the input's `.Faces`, of face
+    k (0-based) of the returned shape; info reports what was done: route, sewn,
+    sew_tolerance, n_faces, n_shells, n_solids, closed, consistent, n_free_edges,
+    n_free_faces, flipped_faces (input numbers whose normal was turned), size
+    (bounding-box diagonal).
+
+    This runs in the caller's process: `load` runs it in a child process instead, where
+    an OpenCASCADE crash is caught and the next route tried."""
+    return prepare_checked(*check_for_prepare(shape, sew_tolerance), route=route)
+
+
+def check_for_prepare(shape, sew_tolerance=None):
+    """(shape, tolerance) checked for preparation; InputError for what no route can
+    prepare (null, no faces, zero-area or shared faces, a bad tolerance)."""
     FreeCAD, Part = import_freecad()
     if isinstance(shape, (list, tuple)):
         shape = shape_from_faces(shape)
     if not isinstance(shape, Part.Shape) or shape.isNull():
         raise InputError("shape: null or not a Part.Shape")
-    old_faces = shape.Faces
-    if not old_faces:
+    if not shape.Faces:
         raise InputError(f"shape: a {shape.ShapeType} without faces")
     check_faces(shape, "shape")
-    size = shape.BoundBox.DiagonalLength or 1.0
     tol = float(sew_tolerance) if sew_tolerance is not None else default_sew_tolerance(shape)
     if not tol > 0:
         raise InputError(f"sew tolerance: must be positive, got {sew_tolerance}")
+    return shape, tol
+
+
+def prepare_checked(shape, tol, route="sewn"):
+    """prepare_shape of a shape that check_for_prepare accepted."""
+    FreeCAD, Part = import_freecad()
+    if route not in ROUTES:
+        raise ValueError("preparation route %r is not one of %s" % (route, ", ".join(ROUTES)))
+    old_faces = shape.Faces
+    size = shape.BoundBox.DiagonalLength or 1.0
+    info = {"route": route, "sewn": False, "sew_tolerance": tol, "size": size}
+    if route == "faces":
+        result = Part.Compound([f.copy() for f in old_faces])
+        info.update({"n_faces": len(old_faces), "n_shells": 0, "n_solids": 0,
+                     "closed": False, "consistent": True,
+                     "n_free_edges": len(_free_edges(result)), "n_free_faces": len(old_faces),
+                     "flipped_faces": []})
+        return result, list(range(1, len(old_faces) + 1)), info
 
     in_shells = sum(len(sh.Faces) for sh in shape.Shells)
     n_open = sum(1 for sh in shape.Shells if not sh.isClosed())
@@ -409,10 +450,9 @@ def prepare_shape(shape, sew_tolerance=None):
     needs_sew = in_shells < len(old_faces) or not shells_ok \
         or (n_open > 0 and len(shape.Shells) > 1)
 
-    info = {"sewn": False, "sew_tolerance": tol, "size": size}
     work = shape.copy()
-    if needs_sew:
-        sewn, extra = _sew(old_faces, tol)
+    if needs_sew and route != "unsewn":
+        sewn, extra = _sew(old_faces, tol, share=route == "sewn")
         info.update(extra)
         if len(sewn.Faces) == len(old_faces):
             work = sewn
@@ -465,7 +505,7 @@ def prepare_shape(shape, sew_tolerance=None):
     new_faces = result.Faces
     face_map = _match_faces(new_faces, old_faces, size)
     if None in face_map:
-        raise InputError("shape: preparing it lost faces (cannot map them back)")
+        raise InternalError("shape: preparing it lost faces (cannot map them back)")
     reports = [edge_report(sh) for sh in result.Shells]
     n_free_faces = len(new_faces) - sum(len(sh.Faces) for sh in result.Shells)
     info.update({
@@ -480,3 +520,109 @@ def prepare_shape(shape, sew_tolerance=None):
         "flipped_faces": _flipped(new_faces, face_map, old_faces),
     })
     return result, face_map, info
+
+
+# ---------------------------------------------------------------- in a child process
+
+PREP_TIMEOUT = 300.0   # seconds for one read-and-prepare attempt (a hang tries the next route)
+_WORKER = os.path.join(os.path.dirname(os.path.abspath(__file__)), "prep_worker.py")
+
+
+def load(source, sew_tolerance=None, name=None, poll=None, timeout=PREP_TIMEOUT):
+    """read_shape (for a path) and prepare_shape, in a child process.
+
+    OpenCASCADE can kill the process that sews or fixes a shape (no Python handler runs):
+    here only the child dies, and the next of ROUTES is tried, down to every face on its
+    own.  `source`: a path, a Part.Shape or a list of faces (written to BREP for the
+    child, which keeps their order, so face_map numbers the same faces).  poll() is
+    called while the child runs and may raise (cancel).  Returns (shape, face_map, info)
+    as prepare_shape, info also with "route_attempts" (the routes that died or failed
+    before, with how).  Raises InputError for what no route can change, InternalError
+    when the child dies while reading or every route fails."""
+    import json
+    import shutil
+    import tempfile
+    from NagataWB import childproc
+    _, Part = import_freecad()
+    is_path = isinstance(source, (str, os.PathLike))
+    if is_path:
+        source = os.fspath(source)
+        name = name or source
+    else:
+        name = name or "shape"
+        if isinstance(source, (list, tuple)):
+            source = shape_from_faces(source)
+        if not isinstance(source, Part.Shape) or source.isNull():
+            raise InputError("shape: null or not a Part.Shape")
+    python = childproc.python()
+    if python is None:
+        raise InternalError("%s: no Python interpreter at %s to prepare the shape in "
+                            "(set NAGATA_PYTHON)" % (name, childproc.SYSTEM_PYTHON))
+    workdir = tempfile.mkdtemp(prefix="nagata-prep-")
+    try:
+        request = {"source": os.path.abspath(source) if is_path else
+                   os.path.join(workdir, "input.brep"),
+                   "brep": not is_path, "sew_tolerance": sew_tolerance}
+        if not is_path:
+            source.exportBrep(request["source"])
+        attempts = []
+        for route in ROUTES:
+            for leftover in ("result.json", "error.json", "prepared.brep", "stage"):
+                if os.path.exists(os.path.join(workdir, leftover)):
+                    os.remove(os.path.join(workdir, leftover))
+            with open(os.path.join(workdir, "request.json"), "w") as fh:
+                json.dump(dict(request, route=route), fh)
+            if childproc.can_fork():
+                from NagataWB.cadinput import prep_worker
+                out = childproc.run_forked(lambda: prep_worker.main(workdir), workdir,
+                                           timeout, poll, log_name="prep.log")
+            else:
+                out = childproc.run([python, _WORKER, workdir], workdir, timeout, poll,
+                                    log_name="prep.log")
+            result = _read_json(os.path.join(workdir, "result.json"))
+            if out.returncode == 0 and result is not None:
+                shape = Part.Shape()
+                shape.read(os.path.join(workdir, "prepared.brep"))
+                face_map, info = result["face_map"], result["info"]
+                if len(shape.Faces) != len(face_map):
+                    raise InternalError("%s: the prepared shape came back with %d faces, "
+                                        "not %d" % (name, len(shape.Faces), len(face_map)))
+                info["route_attempts"] = attempts
+                return shape, face_map, info
+            error = _read_json(os.path.join(workdir, "error.json"))
+            if out.returncode == 0 and error is not None:
+                if error["final"]:
+                    raise InputError(error["message"])
+                attempts.append({"route": route, "outcome": "failed: %s: %s" % (
+                    error["type"], error["message"])})
+                continue
+            died = out.died() or "ended without a result"
+            detail = childproc.crash_site(out.log)
+            stage = _read_text(os.path.join(workdir, "stage"))
+            if stage != "preparing":
+                # every route reads the same way: nothing to fall back to
+                raise InternalError("%s: FreeCAD %s while reading it%s" % (
+                    name, died if died != "timed out" else "timed out after %g s" % timeout,
+                    (": " + detail) if detail else ""))
+            attempts.append({"route": route, "outcome": died + ((": " + detail) if detail else "")})
+        raise InternalError("%s: shape preparation failed on every route (%s)" % (
+            name, "; ".join("%s %s" % (a["route"], a["outcome"]) for a in attempts)))
+    finally:
+        shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _read_json(path):
+    import json
+    try:
+        with open(path) as fh:
+            return json.load(fh)
+    except (OSError, ValueError):
+        return None
+
+
+def _read_text(path):
+    try:
+        with open(path) as fh:
+            return fh.read().strip()
+    except OSError:
+        return None

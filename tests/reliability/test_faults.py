@@ -70,7 +70,7 @@ def test_worker_fault_is_one_line_and_leaves_nothing(fault, words, samples, tmp_
     proc = nagata([samples["cone"], "-o", out, "--quiet", "--mesh-timeout", "3", *LOOSE],
                   env={"NAGATA_MESH_WORKER_FAULT": fault})
     elapsed = time.perf_counter() - t0
-    assert proc.returncode == 2, proc.stderr
+    assert proc.returncode == 3, proc.stderr      # a readable input not converted: not 2
     err = _lines(proc.stderr)
     assert len(err) == 1 and "cone.step" in err[0] and words in err[0], err
     assert os.listdir(out) == []
@@ -123,7 +123,7 @@ def _worker_scale(pid):
 def test_worker_killed_in_a_batch_others_complete(samples, tmp_path):
     """The worker meshing the second of three inputs (recognised by the model size in its
     plan) is SIGKILLed from outside: that input is reported, the first and third are
-    written and valid, exit is 2."""
+    written and valid, exit is 3 (not converted; 2 is for bad input only)."""
     from NagataWB import models
     box_size = models.filleted_box().BoundBox.DiagonalLength
     out = str(tmp_path / "out")
@@ -144,7 +144,7 @@ def test_worker_killed_in_a_batch_others_complete(samples, tmp_path):
         err_file.seek(0)
         stderr = err_file.read()
     assert killed is not None, "no mesh worker seen for box.step"
-    assert proc.returncode == 2, stderr
+    assert proc.returncode == 3, stderr
     assert any("box.step: gmsh crashed (signal 9, SIGKILL)" in ln for ln in stderr.splitlines()), stderr
     names = sorted(os.listdir(out))
     assert names == ["cone.nagata.json", "cone.report.json", "cone.report.md",
@@ -335,6 +335,6 @@ def test_catia_cone_in_a_batch_exit_is_the_worst(samples, tmp_path):
         if expected:
             assert "tolerance missed" in catia_lines[0]
     else:
-        expected = 2
+        expected = 3    # readable: never 2
         assert len(catia_lines) >= 1 and not any(n.startswith(stem) for n in names), (err, names)
     assert proc.returncode == expected, (proc.returncode, err)
