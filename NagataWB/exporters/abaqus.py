@@ -125,21 +125,34 @@ class Deck:
         out.append("*ELSET, ELSET=TOOL\n" + _name_list(names))
         return "".join(out), names
 
-    def normals(self):
+    def normals(self, per_node=False):
         """Lines `element, node, nx, ny, nz`: the patch normal at every element node (the
-        CAD normal at corners, the patch's own at mid-edge nodes)."""
-        out = []
-        for kind in ("tri", "quad"):
-            c = self.conn[kind]
-            if len(c) == 0:
-                continue
-            nrm = self.model.blocks[kind]["normals"]
+        CAD normal at corners, the patch's own at mid-edge nodes).  per_node: one normal
+        per node, the normalised mean of its elements' normals (kept per element where
+        they cancel, as on a knife edge)."""
+        kinds = [k for k in ("tri", "quad") if len(self.conn[k])]
+        nrm = {}
+        for kind in kinds:
+            nrm[kind] = self.model.blocks[kind]["normals"]
             if self.exact:
-                nrm = np.concatenate([nrm, mid_normals(self.model, kind)], axis=1)
+                nrm[kind] = np.concatenate([nrm[kind], mid_normals(self.model, kind)], axis=1)
+        if per_node:
+            total = np.zeros((len(self.points), 3))
+            for kind in kinds:
+                np.add.at(total, self.conn[kind].ravel(), nrm[kind].reshape(-1, 3))
+            length = np.linalg.norm(total, axis=1)
+            ok = length > 1e-6
+            mean = total / np.where(ok, length, 1.0)[:, None]
+            for kind in kinds:
+                c = self.conn[kind]
+                nrm[kind] = np.where(ok[c][..., None], mean[c], nrm[kind])
+        out = []
+        for kind in kinds:
+            c = self.conn[kind]
             eid = self.element_ids[self.order.position[kind]]
             out.append(format_mixed("%d, %d, " + R3 + "\n",
                                     [np.repeat(eid, c.shape[1]), self.node_ids[c].ravel(),
-                                     fe_reals(nrm.reshape(-1, 3), "normal")]))
+                                     fe_reals(nrm[kind].reshape(-1, 3), "normal")]))
         return "".join(out)
 
 

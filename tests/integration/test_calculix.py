@@ -126,14 +126,16 @@ RF
 
 
 # ------------------------------------------------------------------ contact
-def flat_tool(n=2, length=4.0):
-    """A flat square tool z = 0 of n x n quads, contact side +z (its normals)."""
+def flat_tool(n=2, length=4.0, side=1.0):
+    """A flat square tool z = 0 of n x n quads, contact side +z (side -1: -z)."""
     x = np.linspace(-length / 2, length / 2, n + 1)
     X, Y = np.meshgrid(x, x, indexing="ij")
     nodes = np.stack([X, Y, 0 * X], -1).reshape(-1, 3)
     idx = np.arange((n + 1) ** 2).reshape(n + 1, n + 1)
     conn = np.stack([idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], -1).reshape(-1, 4)
-    normals = np.tile([0.0, 0.0, 1.0], (len(nodes), 1))
+    normals = np.tile([0.0, 0.0, side], (len(nodes), 1))
+    if side < 0:   # element normals (right hand) on the contact side
+        conn = conn[:, ::-1]
     p = QuadPatches.from_normals(nodes[conn], normals[conn])
     m = ContactModel(nodes, source="flat tool", faces=[
         {"index": 1, "type": "plane", "params": {}, "measured": {}, "status": "ok"}])
@@ -141,21 +143,22 @@ def flat_tool(n=2, length=4.0):
     return m
 
 
-def block_cards(first, gap, size=2.0, height=1.0, n=2, shift=(0.3, 0.21)):
+def block_cards(first, gap, size=2.0, height=1.0, n=2, shift=(0.3, 0.21), nz=None):
     """A C3D8 block [-a/2, a/2]^2 x [gap, gap + height], shifted in x, y so that no node of
     its bottom lies on an element edge of the tool (slave nodes on master edges made the
     Newton iterations stall), nodes and elements numbered from first."""
     x = np.linspace(-size / 2, size / 2, n + 1)
-    z = np.linspace(gap, gap + height, n + 1)
+    nz = nz or n
+    z = np.linspace(gap, gap + height, nz + 1)
     X, Y, Z = np.meshgrid(x + shift[0], x + shift[1], z, indexing="ij")
-    idx = np.arange((n + 1) ** 3).reshape(n + 1, n + 1, n + 1) + first
+    idx = np.arange((n + 1) ** 2 * (nz + 1)).reshape(n + 1, n + 1, nz + 1) + first
     lines = ["*NODE"] + ["%d, %s" % (i, ", ".join(common.FE_REAL % v for v in p))
                          for i, p in zip(idx.ravel(), np.stack([X, Y, Z], -1).reshape(-1, 3))]
     lines.append("*ELEMENT, TYPE=C3D8, ELSET=BLOCK")
     e = first
     for i in range(n):
         for j in range(n):
-            for k in range(n):
+            for k in range(nz):
                 c = [idx[i, j, k], idx[i + 1, j, k], idx[i + 1, j + 1, k], idx[i, j + 1, k],
                      idx[i, j, k + 1], idx[i + 1, j, k + 1], idx[i + 1, j + 1, k + 1], idx[i, j + 1, k + 1]]
                 lines.append("%d, %s" % (e, ", ".join(map(str, c))))
@@ -220,6 +223,61 @@ def test_contact_face_is_on_the_patches_and_the_rigid_body_carries_it(tmp_path):
     driven = "*NSET, NSET=DRIVEN\n" + "\n".join(str(n) for n in sorted(nodes) if n < ref) + "\n"
     curve_direct = press(tmp_path, direct, 0.2, gap, driven=driven)
     np.testing.assert_allclose([f for _, f in curve], [f for _, f in curve_direct], rtol=1e-3, atol=1e-9)
+
+
+def press_down(folder, deck_text, depth=0.05):
+    """The README's job: a tool pressed down by depth onto an aluminium block 20 x 20 x 10
+    (E = 70000, nu = 0.3, 2 x 2 x 1 C3D8, bottom fixed) whose top is z = 0; returns (exit
+    code, ccx output, z force on the block's bottom)."""
+    (folder / "tool.ccx.inp").write_text(deck_text)
+    rc, out, dat = run_ccx(folder, "down", "*INCLUDE, INPUT=tool.ccx.inp\n"
+                           + block_cards(100001, -10.0, size=20.0, height=10.0, nz=1) + f"""*MATERIAL, NAME=ALUMINIUM
+*ELASTIC
+70000., 0.3
+*SOLID SECTION, ELSET=BLOCK, MATERIAL=ALUMINIUM
+*SURFACE, NAME=BLOCK_SURFACE, TYPE=NODE
+BLOCK_TOP
+*SURFACE INTERACTION, NAME=FRICTIONLESS
+*SURFACE BEHAVIOR, PRESSURE-OVERCLOSURE=LINEAR
+1.e5, 0., 1.e-3
+*CONTACT PAIR, INTERACTION=FRICTIONLESS, TYPE=NODE TO SURFACE
+BLOCK_SURFACE, TOOL_SURFACE
+*BOUNDARY
+BLOCK_BOTTOM, 1, 3
+TOOL_REF, 1, 2
+TOOL_ROT, 1, 3
+*STEP
+*STATIC
+0.25, 1.
+*BOUNDARY
+TOOL_REF, 3, 3, {-depth}
+*NODE PRINT, NSET=BLOCK_BOTTOM, TOTALS=ONLY
+RF
+*END STEP
+""")
+    forces = re.findall(r"total force \(fx,fy,fz\) for set BLOCK_BOTTOM and time\s+(\S+)\s+\S+\s+\S+\s+(\S+)", dat)
+    return rc, out, float(forces[-1][1]) if forces and float(forces[-1][0]) == 1.0 else None
+
+
+def test_generated_punch_pressed_into_a_block_converges(tmp_path):
+    # the punch's flat nose (a disc of radius 15 at z = 0, contact side -z) covers the
+    # block's top; its sharp top rim gives nodes whose elements' normals differ (with a
+    # normal per element there, ccx's knots stalled the Newton iterations: exit 201)
+    punch = pipeline.convert(models.punch(), LOOSE, name="punch").model
+    deck = open(export.export(punch, "ccx", tmp_path / "punch.ccx.inp")).read()
+    rc, out, force = press_down(tmp_path, deck)
+    assert rc == 0 and "*ERROR" not in out and force is not None, out[-2000:]
+    # 0.05 mm into 10 mm of aluminium over 400 mm2: E A d / h = 140 kN, more with the
+    # bottom held (measured 149.5 kN)
+    assert 1.3e5 < force < 1.7e5
+    # the same punch with every node driven directly, no rigid body: the same force
+    _, _, nodes = deck_numbers(deck)
+    ref = int(re.search(r"REF NODE=(\d+)", deck).group(1))
+    direct = re.sub(r"^\*RIGID BODY.*\n", "", deck, flags=re.M).replace(
+        "*NSET, NSET=TOOL_REF\n", "*NSET, NSET=TOOL_REF\n" + "\n".join(str(n) for n in sorted(nodes) if n < ref) + "\n")
+    rc, out, force_direct = press_down(tmp_path, direct)
+    assert rc == 0 and force_direct is not None, out[-2000:]
+    assert force == pytest.approx(force_direct, rel=1e-3)
 
 
 # ------------------------------------------------------------------ FreeCAD FEM

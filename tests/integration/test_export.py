@@ -536,21 +536,31 @@ def test_abaqus_blocks_nodes_normals(model, fmt, first, tmp_path):
         assert sets and [b for b in blocks if b[0] == "MATERIAL"]
         section = [b for b in blocks if b[0] == "SHELL SECTION"][0]
         assert float(section[2][0][0]) == pytest.approx(1e-3 * np.linalg.norm(np.ptp(points, axis=0)), rel=1e-13)
-    # normals: every element node has one; corners carry the model's corner normal
+    # normals: every element node has one; corners carry the model's corner normal,
+    # mid-edge nodes the patch's own normal there; ccx: one normal per node, the mean
     normal_blocks = [b for b in blocks if b[0] == "NORMAL"]
     assert len(normal_blocks) == 1 and normal_blocks[0][1] == ({} if ccx else {"TYPE": "ELEMENT"})
     normals = {(int(r[0]), int(r[1])): np.array([float(x) for x in r[2:]]) for r in normal_blocks[0][2]}
     assert len(normals) == sum(len(elem[e][1]) for e in elem)
+    want = {}
     for p, (kind, i, _) in enumerate(plist):
         ids = elem[e0 + p][1]
         k = common.CORNERS[kind]
-        got = np.array([normals[(e0 + p, n)] for n in ids[:k]])
-        assert_fe_reals(got, model.blocks[kind]["normals"][i])
-        if exact:   # mid-edge nodes: the patch's own normal there
+        for n, v in zip(ids[:k], model.blocks[kind]["normals"][i]):
+            want[(e0 + p, n)] = v
+        if exact:
             u, v = common.MID_UV[kind]
             n_mid = model.patches(kind).evaluate(u, v, derivatives=True)[3][i]
-            got = np.array([normals[(e0 + p, n)] for n in ids[k:]])
-            np.testing.assert_allclose(got, n_mid, rtol=0, atol=1e-13)
+            for n, v in zip(ids[k:], n_mid):
+                want[(e0 + p, n)] = v
+    if ccx:
+        total = {}
+        for (e, n), v in want.items():
+            total[n] = total.get(n, 0) + v
+        want = {(e, n): total[n] / np.linalg.norm(total[n]) for (e, n) in want}
+    keys = sorted(want)
+    assert sorted(normals) == keys
+    np.testing.assert_allclose([normals[q] for q in keys], [want[q] for q in keys], rtol=0, atol=1e-13)
     # meshio reads the mesh part independently (it keeps no element ids: its blocks are
     # the *ELEMENT blocks in file order, whose id columns the parser above read; its
     # points are in file order, numbered from n0)
