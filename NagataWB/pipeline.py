@@ -223,7 +223,7 @@ PLANE_GRADING = 0.5
 # slack) is meshed freely: the chain of grids carrying that count stops there
 CHAIN_RATIO, CHAIN_SLACK = 3.0, 8
 # a graded plane's edge spacing at most this times the size grown from the rest of its boundary
-QUALITY_JUMP = 2.0
+QUALITY_JUMP = 4.0
 
 
 class _Plan:
@@ -249,6 +249,7 @@ class _Plan:
         self.routes = {}         # face -> (mesher route, [(route, why it failed)])
         self.chain_broken = set()  # structured faces meshed freely to stop a chain of counts
         self.quality_raised = {}   # edge -> count raised for a graded plane's element quality
+        self.edge_profiles = {}    # edge -> (arc length, target spacing) of graded nodes
         self.count_sources, self.estimates, self.own_requests = {}, {}, {}
         self.mesh_failed = {}    # face -> why no mesher route could mesh it
         self.history = {}        # face -> worst tolerance ratio of each pass
@@ -423,11 +424,17 @@ class _Plan:
                 other = owner != ei
                 samples = self.edge_samples[ei]
                 d = np.linalg.norm(samples[:, None, :] - pts[None, other, :], axis=2)
-                h = (spacing[other][None, :] + g * d).min(axis=1).min()
-                n = int(math.ceil(e.Length / (QUALITY_JUMP * h) - 1e-9))
+                h = QUALITY_JUMP * (spacing[other][None, :] + g * d).min(axis=1)
+                # the nodes follow that size along the edge (graded, see
+                # boundary.discretise_edges): as many as its integral asks
+                s = np.linspace(0.0, e.Length, len(samples))
+                density = 1.0 / np.minimum(h, e.Length)
+                n = int(math.ceil(np.trapz(density, s) - 1e-9))
                 if n > requests.get(ei, 1):
                     requests[ei] = n
                     self.quality_raised[ei] = n
+                    old = self.edge_profiles.get(ei)
+                    self.edge_profiles[ei] = (s, h if old is None else np.minimum(h, old[1]))
 
     def _estimate(self, face_plans, requests):
         """(total, {face: patches}, counts): patches each face will get, from the counts the
@@ -481,7 +488,7 @@ class _Plan:
         from NagataWB.meshing import mesher
         mesh = mesher.mesh_shape(self.shape, face_plans, edge_counts,
                                  timeout=self.options.mesh_timeout, input_name=self.name,
-                                 poll=self.poll)
+                                 poll=self.poll, edge_profiles=self.edge_profiles)
         self.used_counts = dict(mesh.edge_counts)
         self.mesh_failed = dict(mesh.failed)
         for fi, fm in mesh.faces.items():

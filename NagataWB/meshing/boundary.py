@@ -14,13 +14,28 @@ from dataclasses import dataclass
 import numpy as np
 
 
-def discretise_edges(shape, counts, index_of):
+def graded_lengths(length, n, profile):
+    """n+1 arc lengths from 0 to length whose spacing follows profile = (arc lengths,
+    target spacings): equal steps of the integral of 1 / spacing."""
+    s, h = (np.asarray(a, float) for a in profile)
+    density = 1.0 / np.maximum(h, 1e-300)
+    cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (density[1:] + density[:-1]) * np.diff(s))])
+    if not cumulative[-1] > 0:
+        return np.linspace(0.0, length, n + 1)
+    out = np.interp(np.linspace(0.0, cumulative[-1], n + 1), cumulative, s)
+    out[0], out[-1] = 0.0, length
+    return out
+
+
+def discretise_edges(shape, counts, index_of, profiles=None):
     """Global nodes of the CAD vertices and edges.
 
     counts {edge: elements}; index_of(edge) -> its EdgeN.  Returns (nodes (N, 3),
     edge_ids {edge: node ids (n+1) in the edge's parameter order}, edge_params {edge:
-    parameters of those nodes}).  Nodes are equally spaced in arc length; a degenerate
-    edge (a pole) is its vertex repeated n+1 times."""
+    parameters of those nodes}).  Nodes are equally spaced in arc length, or graded as
+    profiles {edge: (arc lengths, target spacings)} asks; a degenerate edge (a pole) is
+    its vertex repeated n+1 times."""
+    profiles = profiles or {}
     vertex_ids = {}
     points = []
     for v in shape.Vertexes:
@@ -53,7 +68,8 @@ def discretise_edges(shape, counts, index_of):
                 np.array(points[last]) - np.array(tuple(edge.valueAt(t0)))):
             first, last = last, first
         length = edge.Length
-        params = [t0] + [edge.getParameterByLength(length * k / n) for k in range(1, n)] + [t1]
+        at = graded_lengths(length, n, profiles[ei]) if ei in profiles else length * np.arange(n + 1) / n
+        params = [t0] + [edge.getParameterByLength(float(a)) for a in at[1:-1]] + [t1]
         ids = [first]
         for t in params[1:-1]:
             ids.append(len(points))

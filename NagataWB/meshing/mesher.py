@@ -380,14 +380,16 @@ FACE_TIMEOUT = 120.0     # seconds one face may take in gmsh before it counts as
 
 
 def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>", algorithm=6,
-               keep_dir=None, poll=None, workers=None):
+               keep_dir=None, poll=None, workers=None, edge_profiles=None):
     """Mesh `shape` conformingly (see the module doc); returns a MeshResult.
 
     algorithm: gmsh's Mesh.Algorithm for the occ route (6 Frontal-Delaunay, the default);
     timeout: seconds one face may spend in gmsh (at most FACE_TIMEOUT); keep_dir: copy
     the workers' files there, for diagnosis; poll: called about every POLL_S seconds while
     gmsh runs, may raise to stop it (the workers are killed first); workers: gmsh
-    processes run side by side (default: up to two, one per core)."""
+    processes run side by side (default: up to two, one per core); edge_profiles {edge:
+    (arc lengths, target spacings)}: nodes of those edges graded to follow the spacing
+    (else equal arc lengths)."""
     if int(algorithm) not in (1, 2, 5, 6, 7, 8, 9, 11):
         raise InputError("%s: gmsh has no 2D meshing algorithm %r" % (input_name, algorithm))
     t_start = time.time()
@@ -401,7 +403,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
         raise _named(exc, name) from None
     counts = plan_counts(shape, topo, face_plans, edge_counts, name)
     index_of = edge_index(shape)
-    nodes, edge_ids, edge_params = boundary.discretise_edges(shape, counts, index_of)
+    nodes, edge_ids, edge_params = boundary.discretise_edges(shape, counts, index_of, edge_profiles)
     build = _FaceBuilder(shape, nodes, name)
     loops, loop_error = {}, {}
     for fi, face in enumerate(shape.Faces, start=1):
@@ -416,6 +418,10 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     for f in topo:
         fi = f["index"]
         chain = ROUTES_STRUCTURED if f["structured"] else ROUTES_FREE
+        if face_plans.get(fi, {}).get("grading"):
+            # a graded plane: its parameter plane is the plane itself, and gmsh's own
+            # transfinite edges would not follow graded boundary nodes
+            chain = ("plane",) + ROUTES_FREE[:-1]
         routes[fi] = [r for r in chain if not (r in ("grid", "plane") and fi in loop_error)]
     attempts = {fi: [] for fi in routes}
     done = {}
