@@ -139,6 +139,6 @@ def test_demo_converts_one_sample_into_every_format(tmp_path):
     assert len(rows) == 1 and rows[0].rstrip().endswith("| ok |"), run.stdout
     written = sorted(p.name for p in out.iterdir())
     from NagataWB.exporters import export
-    assert len(export.FORMATS) == 10
+    assert len(export.FORMATS) == 11
     for suffix in [f.extensions[0] for f in export.FORMATS.values()] + [".report.md", ".report.json"]:
         assert "bending_punch" + suffix in written, (suffix, written)

@@ -18,7 +18,7 @@ from conftest import ROOT, SHARED_CAD
 
 NAGATA = os.path.join(ROOT, "nagata")
 PY = "/usr/bin/python3"
-ALL_FORMATS = "json,msh,vtu,inp,inp-exact,k,k-flat,bez,step,iges"
+ALL_FORMATS = "json,msh,vtu,inp,inp-exact,ccx,k,k-flat,bez,step,iges"
 LOOSE = ("--radial", "0.5", "--normal", "2")
 
 
