@@ -13,7 +13,8 @@ left.  A job whose result exists already is skipped.
 jobs.json: {"scale": model size, "jobs": [job, ...]}, a job being
 
     route "occ": {"id", "route", "brep" (the face alone), "algorithm", "quads", "size",
-                  "grading", "curves": [{"edge", "count", "first", "last", "second", "mid",
+                  "grading", "size_map" (optional [[x, y, z, h], ...]: sizes at points on
+                  the face), "curves": [{"edge", "count", "first", "last", "second", "mid",
                   "spacing"}]} -- gmsh meshes the CAD face itself; each CAD edge gets
                   count elements (transfinite), so the caller can put its own nodes there
     route "plane": {"id", "route", "loops": [[[x, y], ...], ...] (outer first),
@@ -78,10 +79,45 @@ def _sizes(gmsh, job, curve_groups):
         const = gmsh.model.mesh.field.add("MathEval")
         gmsh.model.mesh.field.setString(const, "F", repr(float(size)))
         fields.append(const)
+    size_map = job.get("size_map")
+    if size_map:
+        fields.append(_size_map_field(gmsh, np.asarray(size_map, float).reshape(-1, 4)))
+        gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
     if fields:
         low = gmsh.model.mesh.field.add("Min")
         gmsh.model.mesh.field.setNumbers(low, "FieldsList", fields)
         gmsh.model.mesh.field.setAsBackgroundMesh(low)
+
+
+def _size_map_field(gmsh, pts, cells=16):
+    """A PostView field over a box of hexahedra around the points, each grid node given
+    the inverse-distance mean of the nearest sizes (gmsh interpolates it trilinearly; a
+    view of bare points cannot be, and gmsh 4.8's size callback does not work here)."""
+    from scipy.spatial import cKDTree
+    lo, hi = pts[:, :3].min(axis=0), pts[:, :3].max(axis=0)
+    pad = 0.02 * max(float(np.linalg.norm(hi - lo)), 1e-12)
+    lo, hi = lo - pad, hi + pad
+    axes = [np.linspace(lo[k], hi[k], cells + 1) for k in range(3)]
+    X, Y, Z = np.meshgrid(*axes, indexing="ij")
+    grid = np.stack([X, Y, Z], axis=-1)
+    k = min(4, len(pts))
+    d, i = cKDTree(pts[:, :3]).query(grid.reshape(-1, 3), k=k)
+    d, i = d.reshape(len(grid.reshape(-1, 3)), -1), i.reshape(len(grid.reshape(-1, 3)), -1)
+    w = 1.0 / np.maximum(d, 1e-9 * pad)
+    value = ((w * pts[i, 3]).sum(axis=1) / w.sum(axis=1)).reshape(X.shape)
+    corners = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)]
+    n = cells
+    xyz = [grid[a:a + n, b:b + n, c:c + n] for a, b, c in corners]      # (n, n, n, 3) each
+    val = [value[a:a + n, b:b + n, c:c + n] for a, b, c in corners]
+    # list data of a hexahedron: its 8 x, then 8 y, then 8 z, then 8 values
+    coords = np.stack(xyz, axis=-2)                                      # (n, n, n, 8, 3)
+    data = np.concatenate([coords[..., 0], coords[..., 1], coords[..., 2],
+                           np.stack(val, axis=-1)], axis=-1).reshape(-1)
+    view = gmsh.view.add("size map")
+    gmsh.view.addListData(view, "SH", n ** 3, data.tolist())
+    field = gmsh.model.mesh.field.add("PostView")
+    gmsh.model.mesh.field.setNumber(field, "ViewTag", view)
+    return field
 
 
 def _elements(gmsh, surfaces, row):

@@ -6,6 +6,8 @@
 face_plans  {face (1-based FaceN of shape.Faces): {"structured": bool, "quads": bool,
              "size": optional target size for unstructured faces,
              "grading": optional growth of the size away from the boundary (planes),
+             "size_map": optional [[x, y, z, h], ...] target sizes at points on the face
+             (free-form faces sized by curvature; gmsh interpolates them),
              "counts": optional (n0, n1) minimum counts per direction of a structured face,
              directions as in face_topology()}}
 edge_counts {edge (1-based EdgeN of shape.Edges): minimum number of elements}
@@ -673,6 +675,13 @@ class _FaceBuilder:
         job = {"id": fi, "route": "occ" if route.startswith("occ") else "plane",
                "algorithm": int(algorithm), "quads": bool(fp.get("quads", False)),
                "size": float(size) if size else None, "grading": fp.get("grading")}
+        size_map = fp.get("size_map")
+        if size_map is not None and len(size_map):
+            size_map = np.asarray(size_map, float).reshape(-1, 4)
+            if job["route"] == "occ":
+                job["size_map"] = size_map.tolist()
+            else:                 # (the plane route has no 3D points: the finest size)
+                job["size"] = float(size_map[:, 3].min()) if not size else min(float(size), float(size_map[:, 3].min()))
         if job["route"] == "occ":
             curves = []
             index_of = edge_index(self.shape)
