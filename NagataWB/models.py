@@ -141,6 +141,31 @@ def chamfered_hex_nut(circumradius=16.0, height=10.0, chamfer_deg=30.0):
     return _checked(prism.common(body).removeSplitter(), "chamfered hex nut")
 
 
+def bspline_sheet(length=100.0, width=60.0, bump=0.12, seed=None, points=5):
+    """A single free-form face: the B-spline surface OCC interpolates through a points x
+    points grid over length x width, heights of about bump times the longer side.  Without
+    a seed the heights are a fixed pattern (a hump near one corner, a dip near the middle
+    of the opposite side, a flat strip), so the curvature varies over the face; with one,
+    they are drawn at random in [-bump, bump] times the longer side."""
+    V, Part = _fc()
+    n = int(points)
+    if n < 4:
+        raise ValueError("bspline_sheet: points must be at least 4, got %r" % points)
+    size = max(length, width)
+    if seed is None:
+        s, t = np.meshgrid(np.linspace(0.0, 1.0, n), np.linspace(0.0, 1.0, n), indexing="ij")
+        z = (np.exp(-((s - 0.25) ** 2 + (t - 0.3) ** 2) / 0.04)
+             - 0.8 * np.exp(-((s - 0.75) ** 2 + (t - 0.7) ** 2) / 0.03) * (t > 0.2))
+        z = bump * size * z
+    else:
+        z = np.random.default_rng(seed).uniform(-bump, bump, (n, n)) * size
+    grid = [[V(length * i / (n - 1), width * j / (n - 1), float(z[i, j])) for j in range(n)]
+            for i in range(n)]
+    surface = Part.BSplineSurface()
+    surface.interpolate(grid)
+    return _checked(Part.Face(surface), "bspline_sheet")
+
+
 SAMPLES = {
     "filleted_box": (filleted_box, {"plane": 6, "cylinder": 12, "sphere": 8}),
     "chamfered_cylinder": (chamfered_cylinder, {"plane": 2, "cylinder": 1, "cone": 2}),

@@ -196,3 +196,235 @@ def sharp_edge_request(edge, points, infos, options):
     n, _ = rules.curvature_elements(kappa, edge.Length,
                                     rules.Tolerance(distance=distance, normal_deg=options.normal_deg))
     return n
+
+
+# ---------------------------------------------------------------- free-form size maps
+#
+# A free-form face is meshed freely (triangles) with a background size field: the map
+# gives a target element length h at points on the face, from the curvature law of
+# SEED.md section 4 at each point.  An element of length l along a direction of normal
+# curvature k is a circle arc of half-angle a = k l / 2 to leading order, whose radial
+# error (1 - cos a)^2 / (2 cos a) ~ (k l)^4 / 128 (fraction of 1/k, the distance error
+# that over k) and normal error ~ (k l / 2)^3 / (3 sqrt 3) rad; so h = 2 a / k with a the
+# largest half-angle every given tolerance admits there, k the larger principal
+# curvature (the elements are isotropic: some edge runs along the most curved direction).
+#
+# That law is the circle's, of constant curvature.  Where the curvature varies (the flanks
+# of a bump, its inflection lines) a quadratic patch misses by a lower order: measured on
+# structured Nagata meshes of NagataWB.models.bspline_sheet (1 152 to 10 082 patches, exact
+# normals), the normal error goes like |grad k| l^2 and the distance like |grad k| l^3, up
+# to 500 times the circle law's at the default tolerances.  90 % of the patches lie below
+# the two constants here (the largest ratios are 10 to 20 times them, on a few patches
+# that refinement then takes, see refine_size_map).
+GRADIENT_NORMAL = 0.2          # normal error (rad) / (|grad k| l^2)
+GRADIENT_DISTANCE = 0.015      # distance error / (|grad k| l^3)
+
+MAP_GRID = 24                  # map samples per parameter direction (before trimming)
+MIN_SIZE_FRACTION = 1e-3       # no target below this share of the face's size ...
+MAX_SIZE_FRACTION = 1.0        # ... nor above the face's size
+# free triangles: a triangle's longest edge runs up to about this much over the target
+# length gmsh is given (and the law holds for the longest edge)
+FREE_EDGE_EXCESS = 1.25
+MAP_NEIGHBOURS = 4             # map points an interpolated size is taken from
+# sizes grow by at most this much per unit of distance from a map point: the curvature is
+# only seen at the map's points, and a flat sample next to a curved one must not spread a
+# large size over the slope between them (nor make gmsh jump from one size to the other)
+SIZE_GRADING = 0.25
+
+
+def _half_angles_for(curvature, options, element="tri"):
+    """Largest half-angle a (rad) of a circle element of curvature k meeting every given
+    tolerance (the strictest), at most 45 deg; vectorised over curvature (P,)."""
+    k = np.abs(np.asarray(curvature, dtype=float))
+    cap = 0.5 * rules.MAX_ELEMENT_ANGLE
+    normal = options.normal_deg
+    if normal is not None and element == "tri":
+        normal = normal / rules.tri_normal_factor(1.0)     # the 4-per-quad excess at Ra = 1 (fig. 10)
+    a = np.full(k.shape, cap)
+    if options.radial_percent is not None or normal is not None:
+        # radial percent and normal angle: independent of the radius
+        a[:] = rules.max_half_angle(rules.Tolerance(radial_percent=options.radial_percent, normal_deg=normal))
+    if options.distance is not None:
+        # (1 - c)^2 / (2 c) = f, f = distance k: c = 1 / (1 + f + sqrt(f^2 + 2 f)), the
+        # root written without cancellation
+        f = options.distance * k
+        c = 1.0 / (1.0 + f + np.sqrt(f * f + 2.0 * f))
+        a = np.fmin(a, np.arccos(np.clip(c, 0.0, 1.0)))
+    return a
+
+
+def freeform_sizes(curvature, options, face_size, element="tri", gradient=None):
+    """Target element lengths h (P,) at points of principal curvature magnitude
+    `curvature` (P,) and curvature gradient magnitude `gradient` (P,, 1 / length^2, or
+    None): the smallest of 2 a / k by the circle law and the lengths the gradient terms
+    admit (GRADIENT_NORMAL, GRADIENT_DISTANCE), the target for a free mesh
+    (FREE_EDGE_EXCESS below the law's length), clipped to [MIN_SIZE_FRACTION,
+    MAX_SIZE_FRACTION] x face_size.  NaN curvature (no curvature defined, as at a pole)
+    gives NaN."""
+    k = np.abs(np.asarray(curvature, dtype=float))
+    a = _half_angles_for(np.nan_to_num(k, nan=0.0), options, element)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = np.where(k > 0, 2.0 * a / np.where(k > 0, k, 1.0), np.inf)
+        if gradient is not None:
+            g = np.nan_to_num(np.abs(np.asarray(gradient, dtype=float)), nan=0.0)
+            g = np.where(g > 0, g, np.nan)
+            if options.normal_deg is not None:
+                h = np.fmin(h, np.sqrt(math.radians(options.normal_deg) / (GRADIENT_NORMAL * g)))
+            allowed = np.full(k.shape, np.inf)
+            if options.distance is not None:
+                allowed[:] = options.distance
+            if options.radial_percent is not None:
+                allowed = np.fmin(allowed, np.where(k > 0, options.radial_percent / 100.0 / np.where(k > 0, k, 1.0), np.inf))
+            h = np.fmin(h, np.cbrt(allowed / (GRADIENT_DISTANCE * g)))
+        h = h / FREE_EDGE_EXCESS
+    h = np.clip(h, MIN_SIZE_FRACTION * face_size, MAX_SIZE_FRACTION * face_size)
+    return np.where(np.isnan(np.asarray(curvature, dtype=float)), np.nan, h)
+
+
+def face_curvatures(face, u, v):
+    """Points (P, 3) and the larger principal curvature magnitude (P,) of a face at
+    parameters u, v (P,): numpy (NagataWB.verification.bspline) for B-spline and Bezier
+    surfaces, FreeCAD's curvatureAt point by point otherwise.  NaN where the curvature
+    is not defined (a pole, a degenerate point)."""
+    from NagataWB.verification import bspline
+    u, v = np.asarray(u, dtype=float), np.asarray(v, dtype=float)
+    nurbs = None
+    if bspline.supports(face.Surface):
+        try:
+            nurbs = bspline.NurbsSurface.from_freecad(face.Surface)
+        except bspline.BSplineError:
+            nurbs = None
+    if nurbs is not None:
+        x, xu, xv, xuu, xuv, xvv = nurbs.evaluate(u, v, 2)
+        area = np.linalg.norm(np.cross(xu, xv), axis=1)
+        normal, degenerate = bspline.unit_normals(xu, xv, float(np.median(area)) if len(area) else 1.0)
+        k1, k2 = bspline.principal_curvatures(xu, xv, xuu, xuv, xvv, normal)
+        k = np.fmax(np.abs(k1), np.abs(k2))
+        k[degenerate] = np.nan
+        return x, k
+    x = np.empty((len(u), 3))
+    k = np.full(len(u), np.nan)
+    for i, (a, b) in enumerate(zip(u, v)):
+        x[i] = tuple(face.valueAt(float(a), float(b)))
+        try:
+            c = face.curvatureAt(float(a), float(b))
+            k[i] = max(abs(c[0]), abs(c[1]))
+        except Exception:     # OCC raises where the curvature is undefined
+            pass
+    return x, k
+
+
+def freeform_size_map(face, info, options, n=MAP_GRID):
+    """Size map of a free-form face: (P, 4) rows [x, y, z, h], h the target element
+    length at (x, y, z) (see freeform_sizes), on an n x n grid over the face's parameter
+    range (boundaries included), the points inside its trimmed domain.  A face whose
+    grid has no inside point (a thin trimmed sliver) is sampled at the points of its
+    boundary edges instead."""
+    u0, u1, v0, v1 = face.ParameterRange
+    us, vs = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
+    us, vs = us.ravel(), vs.ravel()
+    # the whole parameter box is evaluated (the surface exists beyond the trimming): the
+    # curvature gradient by differences along its grid lines
+    x, k = face_curvatures(face, us, vs)
+    X, K = x.reshape(n, n, 3), k.reshape(n, n)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        grad = np.hypot(np.gradient(K, axis=0) / np.linalg.norm(np.gradient(X, axis=0), axis=2),
+                        np.gradient(K, axis=1) / np.linalg.norm(np.gradient(X, axis=1), axis=2)).ravel()
+    # the grid lines on the parameter box's sides lie on the boundary of an untrimmed
+    # face: isPartOfDomain answers for them with the face's own tolerance
+    inside = np.array([face.isPartOfDomain(float(a), float(b)) for a, b in zip(us, vs)], dtype=bool)
+    if not inside.any():
+        pts = np.concatenate([edge_points(e) for e in face.Edges if not e.Degenerated])
+        uv = face_parameters(face, pts)
+        x, k = face_curvatures(face, uv[:, 0], uv[:, 1])
+        grad = None
+    else:
+        x, k, grad = x[inside], k[inside], grad[inside]
+    size = face.BoundBox.DiagonalLength
+    h = freeform_sizes(k, options, size, gradient=grad)
+    keep = np.isfinite(h) & np.isfinite(x).all(axis=1)
+    return graded(np.column_stack([x[keep], h[keep]]))
+
+
+def graded(size_map, grading=SIZE_GRADING, neighbours=12):
+    """The map with every size at most min_j (h_j + grading |x - x_j|) over its nearest
+    map points j, relaxed until nothing changes (a discrete distance transform)."""
+    from scipy.spatial import cKDTree
+    out = np.array(size_map, dtype=float)
+    if len(out) < 2:
+        return out
+    k = min(neighbours + 1, len(out))
+    d, i = cKDTree(out[:, :3]).query(out[:, :3], k=k)
+    for _ in range(len(out)):
+        h = np.minimum(out[:, 3], (out[i, 3] + grading * d).min(axis=1))
+        if np.array_equal(h, out[:, 3]):
+            break
+        out[:, 3] = h
+    return out
+
+
+def size_map_patches(size_map, area):
+    """Triangles a free mesh of a face of this area at the map's sizes has, about:
+    area over the mean equilateral-triangle area sqrt(3)/4 h^2 of the map's points
+    (the map samples its face about evenly)."""
+    h = np.asarray(size_map, dtype=float)[:, 3]
+    return int(math.ceil(float(area) * float(np.mean(4.0 / (math.sqrt(3.0) * h * h)))))
+
+
+def map_sizes(size_map, points, neighbours=MAP_NEIGHBOURS):
+    """Target sizes (Q,) of a size map (P, 4) at points (Q, 3): inverse-distance weights
+    of the nearest map points, the size of a map point the query falls on exactly."""
+    from scipy.spatial import cKDTree
+    size_map = np.asarray(size_map, dtype=float)
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    k = min(neighbours, len(size_map))
+    d, i = cKDTree(size_map[:, :3]).query(pts, k=k)
+    d, i = d.reshape(len(pts), k), i.reshape(len(pts), k)
+    h = size_map[i, 3]
+    w = 1.0 / np.maximum(d, 1e-12 * np.maximum(d.max(axis=1, keepdims=True), 1e-300)) ** 2
+    return (w * h).sum(axis=1) / w.sum(axis=1)
+
+
+def size_map_edge_request(size_map, points):
+    """Elements a CAD edge (its sample points (Q, 3), in order) needs on a face meshed
+    with a size map: the integral of ds / h along it, h the map's size at each segment's
+    middle, rounded up."""
+    pts = np.asarray(points, dtype=float)
+    if len(pts) < 2:
+        return 1
+    seg = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    mid = 0.5 * (pts[1:] + pts[:-1])
+    h = map_sizes(size_map, mid)
+    return max(1, int(math.ceil(float((seg / h).sum()) - 1e-9)))
+
+
+def refine_size_map(size_map, patch_centres, patch_ratio, order=3.0, max_factor=2.0, min_size=None,
+                    reach=2.0):
+    """A size map refined where the last mesh missed: every patch whose worst tolerance
+    ratio exceeds 1 asks for sizes ratio^(1/order) smaller (errors fall like h^3 for the
+    normal, h^4 for the radial error; at most max_factor per pass) within `reach` times
+    the local size of its centre; the map elsewhere is left as it was.  The failing
+    centres join the map as points of their own (so a map sparser than the patches still
+    refines where they are).  min_size: floor of the sizes (default: the map's smallest
+    size / 10).  Returns the new map (P', 4)."""
+    size_map = np.asarray(size_map, dtype=float)
+    centres = np.asarray(patch_centres, dtype=float).reshape(-1, 3)
+    ratio = np.asarray(patch_ratio, dtype=float).ravel()
+    miss = np.flatnonzero(np.isfinite(ratio) & (ratio > 1.0))
+    if not len(miss):
+        return size_map.copy()
+    from scipy.spatial import cKDTree
+    floor = float(size_map[:, 3].min()) / 10.0 if min_size is None else float(min_size)
+    c = centres[miss]
+    factor = np.minimum(ratio[miss] ** (1.0 / order), max_factor)
+    # the size the last mesh had there, shrunk by each patch's own factor
+    target = np.maximum(map_sizes(size_map, c) / factor, floor)
+    merged = np.vstack([size_map, np.column_stack([c, target])])
+    # every map point within reach of a failing centre takes at most that centre's target
+    pairs = cKDTree(merged[:, :3]).sparse_distance_matrix(cKDTree(c), reach * float(target.max()),
+                                                          output_type="coo_matrix")
+    rows, cols, dist = pairs.row, pairs.col, pairs.data
+    close = dist <= reach * target[cols]
+    out = merged.copy()
+    np.minimum.at(out[:, 3], rows[close], target[cols[close]])
+    return out

@@ -22,6 +22,11 @@ from NagataWB.verification import bspline
 # tolerances verification takes 42 s with them, 8.4 s with this search (248 s before, all
 # through FreeCAD), and they find normal maxima up to 0.1 % higher
 FREEFORM_GRID, FREEFORM_ITERATIONS, FREEFORM_STARTS = 6, 5, 1
+# vectorised free-form faces: the default grid, 6 pattern-search steps and 2 starts per
+# patch and measure.  On the same patches as the default search (16 steps, 4 starts) the
+# face maxima agree to 2e-5 and no patch's maximum is more than 3 % lower, at 0.4 times
+# the cost (bench/freeform_cost.py: 10 082 patches of a B-spline sheet, U-channel faces)
+VECTOR_SEARCH = {"grid": 8, "iterations": 6, "starts": 2}
 
 
 class FaceReference:
@@ -34,20 +39,32 @@ class FaceReference:
     at each point's own foot.  Other surfaces (offset, revolved free-form curves, ...) go
     through FreeCAD one point at a time: OCC's own Surface.parameter() costs about 2 ms
     per point on a B-spline, that loop about 180 us, the numpy path about 7 us (CPU time
-    per point 0.01 mm off a U-channel bend, measured on a loaded 2-core machine)."""
+    per point 0.01 mm off a U-channel bend, measured on a loaded 2-core machine).
+
+    On the numpy path the error sampler's calls are warm-started: it asks again and
+    again for points a fraction of a patch from those of its last call, so each point
+    starts from the nearest foot of that call (see _starts), and most points need one
+    evaluation of the surface instead of four (bench/freeform_cost.py)."""
 
     GRID = 40
     ITERATIONS = 8
     # the numpy path: converged points leave the iteration, so the few slow ones (near a
     # pole, where the parametrisation degenerates) may take more steps at no real cost
     VECTOR_ITERATIONS = 30
+    # a foot is accepted when the next Gauss-Newton step is shorter than this share of the
+    # face's size: the normal there is then off by curvature x step (1e-10 rad on a 0.1 mm
+    # fillet 100 mm long), the distance by its square.  (1e-10 takes 1.5 evaluations per
+    # point, this 1.8, 1e-13 2.0: on the sheet of bench/freeform_cost.py)
+    STEP_RTOL = 1e-12
 
-    def __init__(self, face, flip=False, vectorise=True):
-        """vectorise=False forces the FreeCAD path (for comparisons)."""
+    def __init__(self, face, flip=False, vectorise=True, remember=True):
+        """vectorise=False forces the FreeCAD path, remember=False starts every point
+        from the start grid (both for comparisons)."""
         import FreeCAD
         self.face = face
         self.surface = face.Surface
         self.sign = -1.0 if flip else 1.0
+        self.remember = remember
         # face.normalAt respects the face orientation, Surface.normal does not
         self.orientation = -1.0 if face.Orientation == "Reversed" else 1.0
         u0, u1, v0, v1 = face.ParameterRange
@@ -63,8 +80,12 @@ class FaceReference:
             except bspline.BSplineError:
                 self.nurbs = None       # not read faithfully: FreeCAD answers instead
         if self.nurbs is not None:
-            x, xu, xv = self.nurbs.evaluate(self.grid_uv[:, 0], self.grid_uv[:, 1], 1)
+            grid_eval = self.nurbs.evaluate(self.grid_uv[:, 0], self.grid_uv[:, 1], 2)
+            x, xu, xv = grid_eval[:3]
             self.grid_xyz = x
+            self._size = max(float(np.ptp(x, axis=0).max()), 1e-300)
+            # spacing of the start grid: a remembered foot farther than this is no better start
+            self._near = float(np.median(np.linalg.norm(np.diff(x.reshape(self.GRID, self.GRID, 3), axis=1), axis=2)))
             area = np.linalg.norm(np.cross(xu, xv), axis=1)
             # typical |S_u x S_v| of the face, the scale of the degenerate-normal test
             self._area_scale = float(np.median(area))
@@ -78,6 +99,9 @@ class FaceReference:
             # the first Gauss-Newton step of every point needs no evaluation of its own
             self._start_eval = (x[regular], xu[regular], xv[regular])
             self._tree = cKDTree(x[regular])
+            self._grid_feet = self._feet_of(self._start_uv[:, 0], self._start_uv[:, 1],
+                                            [a[regular] for a in grid_eval])
+            self._memory = None
         else:
             self.grid_xyz = np.array([tuple(self.surface.value(u, v)) for u, v in self.grid_uv])
 
@@ -118,12 +142,17 @@ class FaceReference:
                 break
         return u, v
 
-    def project_many(self, pts, u, v, first=None):
-        """project() for arrays (numpy path): the same steps, each point leaving the
-        iteration when its step as taken (after the clamp) is below project()'s
-        threshold, up to VECTOR_ITERATIONS steps.  Clamped to the parameter box, except in a periodic
+    def project_many(self, pts, u, v, first):
+        """Gauss-Newton feet of points (P, 3) from (u, v) (numpy path), with the surface
+        evaluated to second order at every step: a point leaves the iteration when the
+        step from where it stands, as taken (after the clamp), is shorter on the surface
+        than STEP_RTOL of the face's size, and that evaluation is its foot's (no extra
+        pass for the curvature).  first: (S, S_u, S_v) at the start (u, v): the first
+        step costs no evaluation, and a point whose first step is already that short
+        keeps its start (done0).  Clamped to the parameter box, except in a periodic
         direction the face spans over a whole period: its seam is no boundary there.
-        first: (S, S_u, S_v) at the start (u, v) if known."""
+        Returns u, v, done0 and the evaluation (S, S_u, S_v, S_uu, S_uv, S_vv) at the
+        feet (rows of done0 points left unset)."""
         u0, u1, v0, v1 = self.box
         # a step longer than half the box comes from a nearly singular metric (next to a
         # pole): shortened, so the point cannot leave for a far part of the surface
@@ -135,43 +164,56 @@ class FaceReference:
                     u0, u1 = -np.inf, np.inf
                 else:
                     v0, v1 = -np.inf, np.inf
+        tol = self.STEP_RTOL * self._size
         u, v = np.array(u, dtype=float), np.array(v, dtype=float)
+        out = [np.empty((len(pts), 3)) for _ in range(6)]
+        done0 = np.zeros(len(pts), dtype=bool)
         active = np.arange(len(pts))
-        for step in range(self.VECTOR_ITERATIONS):
+        for step in range(self.VECTOR_ITERATIONS + 1):
             if not len(active):
                 break
-            if step == 0 and first is not None:
+            if step == 0:
                 x, su, sv = first
+                ev = None
             else:
-                x, su, sv = self.nurbs.evaluate(u[active], v[active], 1)
-            r = pts[active] - x
-            a11 = np.einsum("ij,ij->i", su, su)
-            a12 = np.einsum("ij,ij->i", su, sv)
-            a22 = np.einsum("ij,ij->i", sv, sv)
-            b1 = np.einsum("ij,ij->i", su, r)
-            b2 = np.einsum("ij,ij->i", sv, r)
-            # a trace of damping: on a pole row (S_u = 0) the step in v still exists, so
-            # a point that reached the pole moves off it again
-            damping = 1e-12 * (a11 + a22)
-            a11, a22 = a11 + damping, a22 + damping
-            det = a11 * a22 - a12 * a12
-            ok = det > 0
-            safe = np.where(ok, det, 1.0)
-            du = (a22 * b1 - a12 * b2) / safe
-            dv = (a11 * b2 - a12 * b1) / safe
-            with np.errstate(invalid="ignore", divide="ignore"):
-                shorten = np.fmin(1.0, np.fmin(umax / np.abs(du), vmax / np.abs(dv)))
-            du, dv = du * shorten, dv * shorten
-            nu = np.clip(u[active] + du, u0, u1)
-            nv = np.clip(v[active] + dv, v0, v1)
-            # the step as taken: a coordinate held by the box is not moving any more (the
-            # FreeCAD loop would repeat that step unchanged until ITERATIONS)
-            mu, mv = nu - u[active], nv - v[active]
-            u[active] = np.where(ok, nu, u[active])
-            v[active] = np.where(ok, nv, v[active])
-            done = ~ok | ((np.abs(mu) <= 1e-12 * (1.0 + np.abs(nu))) & (np.abs(mv) <= 1e-12 * (1.0 + np.abs(nv))))
+                ev = self.nurbs.evaluate(u[active], v[active], 2)
+                x, su, sv = ev[:3]
+            if step == self.VECTOR_ITERATIONS:
+                done = np.ones(len(active), dtype=bool)
+            else:
+                r = pts[active] - x
+                a11 = np.einsum("ij,ij->i", su, su)
+                a12 = np.einsum("ij,ij->i", su, sv)
+                a22 = np.einsum("ij,ij->i", sv, sv)
+                b1 = np.einsum("ij,ij->i", su, r)
+                b2 = np.einsum("ij,ij->i", sv, r)
+                # a trace of damping: on a pole row (S_u = 0) the step in v still exists, so
+                # a point that reached the pole moves off it again
+                damping = 1e-12 * (a11 + a22)
+                a11, a22 = a11 + damping, a22 + damping
+                det = a11 * a22 - a12 * a12
+                ok = det > 0
+                safe = np.where(ok, det, 1.0)
+                du = (a22 * b1 - a12 * b2) / safe
+                dv = (a11 * b2 - a12 * b1) / safe
+                with np.errstate(invalid="ignore", divide="ignore"):
+                    shorten = np.fmin(1.0, np.fmin(umax / np.abs(du), vmax / np.abs(dv)))
+                nu = np.clip(u[active] + du * shorten, u0, u1)
+                nv = np.clip(v[active] + dv * shorten, v0, v1)
+                # the step as taken: a coordinate held by the box is not moving any more
+                mu, mv = nu - u[active], nv - v[active]
+                moved = np.linalg.norm(su * mu[:, None] + sv * mv[:, None], axis=1)
+                done = ~ok | ~(moved > tol)
+                go = ~done
+                u[active[go]] = nu[go]
+                v[active[go]] = nv[go]
+            if step == 0:
+                done0[active[done]] = True
+            else:
+                for o, e in zip(out, ev):
+                    o[active[done]] = e[done]
             active = active[~done]
-        return u, v
+        return u, v, done0, out
 
     def _min_radius(self, u, v):
         try:
@@ -180,15 +222,15 @@ class FaceReference:
             kmax = 0.0
         return 1.0 / kmax if kmax > 0 else np.inf
 
-    def foot(self, pts):
-        """Numpy path: foot parameters (P,), (P,), foot points, unit surface normals
-        (face orientation applied, not the flip) and smallest radii of curvature (inf
-        where the curvature is zero or, as at a pole, not defined) of points (P, 3)."""
-        nearest = self._tree.query(pts)[1]
-        su, sv = self._start_uv[nearest].T
-        first = tuple(a[nearest] for a in self._start_eval)
-        u, v = self.project_many(pts, su, sv, first)
-        x, xu, xv, xuu, xuv, xvv = self.nurbs.evaluate(u, v, 2)
+    def reset(self):
+        """Forget the feet of the last call (see foot)."""
+        self._memory = None
+
+    def _feet_of(self, u, v, ev):
+        """Foot records {u, v, x, xu, xv, normal, rmin} from an order-2 evaluation at (u, v):
+        normal unit (face orientation applied, not the flip), rmin the smallest radius of
+        curvature (inf where the curvature is zero or, as at a pole, not defined)."""
+        x, xu, xv, xuu, xuv, xvv = ev
         normal, degenerate = bspline.unit_normals(xu, xv, self._area_scale)
         kmax, kmin = bspline.principal_curvatures(xu, xv, xuu, xuv, xvv, normal)
         k = np.fmax(np.abs(kmax), np.abs(kmin))
@@ -201,7 +243,70 @@ class FaceReference:
                 normal[i] = tuple(self.surface.normal(float(u[i]), float(v[i])))
             except Exception:       # no normal at all: the point is not measured
                 normal[i] = np.nan
-        return u, v, x, normal * self.orientation, rmin
+        return {"u": u, "v": v, "x": x, "xu": xu, "xv": xv, "normal": normal * self.orientation, "rmin": rmin}
+
+    def _starts(self, pts, rows):
+        """For each point the index of its start: into the grid feet (from_memory False)
+        or into the last call's feet (True).  The error sampler calls with rows of the same
+        patches again and again, each row's points within a fraction of the patch of the
+        last call's: their nearest foot in that row is the start (a few hundredths of an
+        element away, where the grid's nearest is up to an element away).  A first call,
+        or rows that changed, take the nearer of the grid's and the last call's points."""
+        P = len(pts)
+        mem = self._memory
+        if mem is None:
+            return self._tree.query(pts)[1], np.zeros(P, dtype=bool)
+        if rows is not None and mem["rows"] == rows and P % rows == 0:
+            new = pts.reshape(rows, -1, 3)
+            old = mem["pts"].reshape(rows, -1, 3)
+            d2 = np.einsum("mkd,mkd->mk", new, new)[:, :, None] - 2.0 * np.einsum("mkd,mjd->mkj", new, old) \
+                + np.einsum("mjd,mjd->mj", old, old)[:, None, :]
+            j = np.argmin(d2, axis=2)
+            index = (np.arange(rows)[:, None] * old.shape[1] + j).ravel()
+            d = np.linalg.norm(pts - mem["pts"][index], axis=1)
+        else:
+            if "tree" not in mem:
+                mem["tree"] = cKDTree(mem["pts"])
+            d, index = mem["tree"].query(pts)
+        # the grid is asked only where the remembered foot is not clearly near
+        use = d <= 0.25 * self._near
+        far = np.flatnonzero(~use)
+        grid_i = np.zeros(P, dtype=np.intp)
+        if len(far):
+            grid_d, grid_i[far] = self._tree.query(pts[far])
+            use[far] = d[far] <= grid_d
+        return np.where(use, index, grid_i), use
+
+    def foot(self, pts, rows=None):
+        """Numpy path: foot parameters (P,), (P,), foot points, unit surface normals
+        (face orientation applied, not the flip) and smallest radii of curvature (inf
+        where the curvature is zero or, as at a pole, not defined) of points (P, 3).
+        rows: the points are that many rows of a sampler's array: their feet are kept as
+        starts for the next call (see _starts; reset() forgets them)."""
+        pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+        index, use = self._starts(pts, rows)
+        grid, mem = self._grid_feet, self._memory
+
+        def start(key):
+            a = grid[key][np.where(use, 0, index)]
+            if use.any():
+                a[use] = mem[key][index[use]]
+            return a
+        start_rec = {k: start(k) for k in ("u", "v", "x", "xu", "xv", "normal", "rmin")}
+        u, v, done0, ev = self.project_many(pts, start_rec["u"], start_rec["v"],
+                                            (start_rec["x"], start_rec["xu"], start_rec["xv"]))
+        moved = ~done0
+        feet = self._feet_of(u[moved], v[moved], [e[moved] for e in ev])
+        out = {}
+        for k, a in start_rec.items():
+            a = a.copy()
+            a[moved] = feet[k]
+            out[k] = a
+        if rows is not None and self.remember:
+            out["pts"] = pts
+            out["rows"] = rows
+            self._memory = out
+        return out["u"], out["v"], out["x"], out["normal"], out["rmin"]
 
     def deviation(self, x, n):
         """x (P, K, 3) as core.errors.measure passes it, one row per patch.  Numpy path:
@@ -235,7 +340,7 @@ class FaceReference:
     def _deviation_numpy(self, x, n):
         shape = x.shape[:-1]
         pts = x.reshape(-1, 3)
-        _, _, foot, nf, rmin = self.foot(pts)
+        _, _, foot, nf, rmin = self.foot(pts, rows=shape[0] if len(shape) > 1 else None)
         nf = nf * self.sign
         d = np.einsum("ij,ij->i", pts - foot, nf)
         finite = np.isfinite(rmin)
@@ -254,6 +359,9 @@ def measure_face(model, face_index, reference, freeform=False):
         if freeform and not getattr(reference, "vectorised", False):
             per_kind[kind] = measure(patches, reference, grid=FREEFORM_GRID, iterations=FREEFORM_ITERATIONS,
                                      starts=FREEFORM_STARTS)
+        elif freeform:
+            reference.reset()       # feet remembered from another kind's patches: no start
+            per_kind[kind] = measure(patches, reference, **VECTOR_SEARCH)
         else:
             per_kind[kind] = measure(patches, reference)
     maxima = {}
@@ -264,6 +372,35 @@ def measure_face(model, face_index, reference, freeform=False):
         maxima[key] = float(max(vals)) if vals else None
     # signed extremes help the user: inside (negative) or outside (positive)
     return per_kind, maxima
+
+
+def patch_ratios(per_kind, tolerance):
+    """Worst measured/admissible ratio of every patch, {kind: (P,)} in the order of
+    model.patches(kind, face) (> 1: the patch misses); tolerance: {radial_percent,
+    normal_deg, distance}, None for a tolerance not asked.  NaN measures do not count."""
+    out = {}
+    for kind, e in per_kind.items():
+        worst = np.zeros(len(e.max_normal_deg))
+        for attr, key in (("max_abs_radial_percent", "radial_percent"), ("max_normal_deg", "normal_deg"),
+                          ("max_abs_distance", "distance")):
+            tol = tolerance.get(key)
+            if tol is not None:
+                worst = np.fmax(worst, getattr(e, attr) / tol)
+        out[kind] = worst
+    return out
+
+
+def patch_centres(model, face_index):
+    """{kind: (P, 3)} centre points of one face's patches (same order as patch_ratios)."""
+    out = {}
+    for kind in model.KINDS:
+        patches = model.patches(kind, face_index)
+        if len(patches) == 0:
+            continue
+        # local coordinates of the centroid: triangles have v <= u, corners (0,0) (1,0) (1,1)
+        u, v = (np.array([2.0 / 3.0]), np.array([1.0 / 3.0])) if kind == "tri" else (np.array([0.5]), np.array([0.5]))
+        out[kind] = patches.evaluate(u, v)[:, 0]
+    return out
 
 
 def edge_gaps(model):

@@ -275,16 +275,21 @@ def torus_quad_model(face, n=6):
     return model
 
 
-def test_measure_face_takes_the_default_search_on_vectorised_faces():
+def test_measure_face_takes_the_vector_search_on_vectorised_faces():
     from core.errors import measure
     from NagataWB.verification import verify
     face = Part.makeTorus(10, 2).toNurbs().Faces[0]
     model = torus_quad_model(face)
     fast = FaceReference(face)
     per_kind, maxima = verify.measure_face(model, 1, fast, freeform=True)
-    default = measure(model.patches("quad", 1), fast)
-    assert np.array_equal(per_kind["quad"].max_normal_deg, default.max_normal_deg)
-    assert maxima["max_normal_deg"] == pytest.approx(float(default.max_normal_deg.max()), rel=1e-12)
+    # the shorter search with warm starts finds the default search's maxima (started cold)
+    default = measure(model.patches("quad", 1), FaceReference(face, remember=False))
+    assert maxima["max_normal_deg"] == pytest.approx(float(default.max_normal_deg.max()), rel=1e-4)
+    assert np.all(per_kind["quad"].max_normal_deg >= 0.95 * default.max_normal_deg)
+    assert np.all(per_kind["quad"].max_normal_deg <= default.max_normal_deg * (1 + 1e-6))
+    # and what verify.VECTOR_SEARCH asks for, cold (the search path may differ in a last digit)
+    short = measure(model.patches("quad", 1), FaceReference(face, remember=False), **verify.VECTOR_SEARCH)
+    assert np.allclose(per_kind["quad"].max_normal_deg, short.max_normal_deg, rtol=1e-3, atol=1e-12)
     # the FreeCAD path keeps the coarse search; on exact nodes and normals of a torus both
     # find the same error field, so the coarse maximum is no larger
     slow = FaceReference(face, vectorise=False)

@@ -1,0 +1,172 @@
+# SPDX-License-Identifier: LGPL-2.1-or-later
+"""Free-form faces: size maps from the curvature (NagataWB.meshing.sizing), their local
+refinement, and the warm-started verification (NagataWB.verification.verify) against
+the search from the start grid alone, on generated B-spline faces."""
+import math
+
+import numpy as np
+import pytest
+
+from fc import Part
+
+from core import rules
+from core.errors import measure
+from core.model import ContactModel
+from core.nagata import TriPatches
+from NagataWB import models
+from NagataWB.cadinput import recognize
+from NagataWB.meshing import sizing
+from NagataWB.pipeline import Options
+from NagataWB.verification import verify
+
+
+@pytest.fixture(scope="module")
+def sheet():
+    return models.bspline_sheet().Faces[0]
+
+
+def structured_model(face, n):
+    """2 n^2 Nagata triangles over the face's parameter box, nodes and normals exact."""
+    u0, u1, v0, v1 = face.ParameterRange
+    us, vs = np.linspace(u0, u1, n + 1), np.linspace(v0, v1, n + 1)
+    nodes = np.array([[tuple(face.valueAt(a, b)) for b in vs] for a in us]).reshape(-1, 3)
+    normals = np.array([[tuple(face.normalAt(a, b)) for b in vs] for a in us]).reshape(-1, 3)
+    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
+    a = (i * (n + 1) + j).ravel()
+    tri = np.concatenate([np.stack([a, a + n + 1, a + n + 2], 1), np.stack([a, a + n + 2, a + 1], 1)])
+    patches = TriPatches.from_normals(nodes[tri], normals[tri])
+    model = ContactModel(nodes)
+    model.add_patches("tri", tri, normals[tri], patches.c, 1)
+    return model
+
+
+def test_bspline_sheet_is_one_freeform_face(sheet):
+    assert type(sheet.Surface).__name__ == "BSplineSurface"
+    info = recognize.recognize(sheet)
+    assert info.kind == "freeform" and info.surface is None
+    box = sheet.BoundBox
+    assert box.XLength == pytest.approx(100.0) and box.YLength == pytest.approx(60.0)
+    # bumps of about 12 % of the size
+    assert 0.08 * 100 < box.ZLength < 0.4 * 100
+
+
+def test_size_map_follows_the_curvature(sheet):
+    info = recognize.recognize(sheet)
+    smap = sizing.freeform_size_map(sheet, info, Options())
+    assert smap.shape[1] == 4 and len(smap) == sizing.MAP_GRID ** 2      # untrimmed: every grid point
+    size = sheet.BoundBox.DiagonalLength
+    h = smap[:, 3]
+    assert np.all(h >= sizing.MIN_SIZE_FRACTION * size) and np.all(h <= size)
+    # smaller where the surface bends: the most curved quarter of the points gets smaller
+    # sizes than the flattest quarter
+    pts = smap[:, :3]
+    uv = sizing.face_parameters(sheet, pts)
+    _, k = sizing.face_curvatures(sheet, uv[:, 0], uv[:, 1])
+    order = np.argsort(k)
+    quarter = len(k) // 4
+    assert np.median(h[order[-quarter:]]) < 0.7 * np.median(h[order[:quarter]])
+    assert h.max() > 3 * h.min()
+    # graded: a size exceeds its neighbours' by at most SIZE_GRADING times their distance
+    d = np.linalg.norm(pts[:, None] - pts[None], axis=2)
+    near = np.argsort(d, axis=1)[:, 1:9]
+    dn = np.take_along_axis(d, near, axis=1)
+    assert np.all(h[:, None] <= h[near] + sizing.SIZE_GRADING * dn + 1e-9)
+    raw = sizing.freeform_sizes(k, Options(), size)     # without grading nor gradient terms
+    assert np.all(h <= raw + 1e-9)
+
+
+def test_sizes_are_the_circle_law_at_constant_curvature():
+    # a sphere as a rational B-spline: curvature 1/r everywhere, no gradient
+    face = Part.makeSphere(10.0).toNurbs().Faces[0]
+    opts = Options(radial_percent=0.02, normal_deg=0.1)
+    h = sizing.freeform_sizes(np.full(3, 0.1), opts, 40.0, gradient=np.zeros(3))
+    normal = opts.normal_deg / rules.tri_normal_factor(1.0)
+    a = rules.max_half_angle(rules.Tolerance(radial_percent=0.02, normal_deg=normal))
+    assert np.allclose(h, 2 * a / 0.1 / sizing.FREE_EDGE_EXCESS)
+    # a distance tolerance is the strictest on a large radius: (1 - cos a)^2 / (2 cos a) r = distance
+    hd = sizing.freeform_sizes(np.array([0.01]), Options(radial_percent=None, normal_deg=None, distance=1e-4), 1e3)
+    ad = hd[0] * sizing.FREE_EDGE_EXCESS * 0.01 / 2
+    assert float(rules.circle_radial_fraction(ad)) * 100.0 == pytest.approx(1e-4, rel=1e-9)
+    u0, u1, v0, v1 = face.ParameterRange
+    _, k = sizing.face_curvatures(face, np.array([0.5 * (u0 + u1)]), np.array([0.3]))
+    assert k[0] == pytest.approx(0.1, rel=1e-9)
+
+
+def test_edge_request_follows_the_map():
+    pts = np.column_stack([np.linspace(0.0, 10.0, 41), np.zeros(41), np.zeros(41)])
+    # h = 0.5 over the first half of the edge, 2 over the rest: 10 + 2.5 -> 13
+    smap = np.array([[x, 0.0, 0.0, 0.5 if x < 5 else 2.0] for x in np.linspace(0.0, 10.0, 201)])
+    n = sizing.size_map_edge_request(smap, pts)
+    assert 12 <= n <= 14
+    assert sizing.size_map_edge_request(np.array([[0, 0, 0, 1.0], [10, 0, 0, 1.0]]), pts) == 10
+
+
+def test_refine_size_map_shrinks_only_near_failing_patches():
+    g = np.linspace(0.0, 100.0, 21)
+    x, y = np.meshgrid(g, g, indexing="ij")
+    smap = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size), np.full(x.size, 5.0)])
+    centres = np.array([[20.0, 20.0, 0.0], [80.0, 80.0, 0.0], [50.0, 50.0, 0.0]])
+    ratio = np.array([8.0, 0.5, 1.0])          # only the first misses (exactly 1 passes)
+    out = sizing.refine_size_map(smap, centres, ratio)
+    assert len(out) == len(smap) + 1           # the failing centre joins the map
+    target = 5.0 / 8.0 ** (1.0 / 3.0)          # 2.5: ratio^(1/3)
+    assert out[-1, 3] == pytest.approx(target)
+    d = np.linalg.norm(out[:, :2] - [20.0, 20.0], axis=1)
+    near = d <= 2.0 * target
+    assert near.sum() > 1 and np.allclose(out[near, 3], target)
+    assert np.array_equal(out[~near, 3], np.full((~near).sum(), 5.0))
+    # the cap of 2 per pass, and nothing failing changes nothing
+    assert sizing.refine_size_map(smap, centres[:1], [1000.0])[-1, 3] == pytest.approx(2.5)
+    assert np.array_equal(sizing.refine_size_map(smap, centres, [1.0, 0.3, 0.9]), smap)
+
+
+def test_patch_ratios_and_centres(sheet):
+    model = structured_model(sheet, 6)
+    per_kind, maxima = verify.measure_face(model, 1, verify.FaceReference(sheet), freeform=True)
+    tol = {"radial_percent": 0.02, "normal_deg": 0.1, "distance": None}
+    ratios = verify.patch_ratios(per_kind, tol)["tri"]
+    e = per_kind["tri"]
+    assert np.allclose(ratios, np.fmax(e.max_abs_radial_percent / 0.02, e.max_normal_deg / 0.1))
+    assert ratios.max() == pytest.approx(max(maxima["max_radial_percent"] / 0.02, maxima["max_normal_deg"] / 0.1))
+    centres = verify.patch_centres(model, 1)["tri"]
+    assert centres.shape == (72, 3)
+    corners = model.nodes[model.blocks["tri"]["conn"]]
+    # on the patch, near its corners' centroid
+    assert np.all(np.linalg.norm(centres - corners.mean(axis=1), axis=1) < 0.5 * 100 / 6)
+
+
+def test_warm_started_verification_agrees_with_the_grid_started_search(sheet):
+    """The same patches measured by measure_face (warm starts, the shorter search) and
+    by the default search with every point started from the face's grid."""
+    model = structured_model(sheet, 14)
+    per_kind, maxima = verify.measure_face(model, 1, verify.FaceReference(sheet), freeform=True)
+    cold = measure(model.patches("tri", 1), verify.FaceReference(sheet, remember=False))
+    fast = per_kind["tri"]
+    for attr, key in (("max_abs_radial_percent", "max_radial_percent"), ("max_abs_distance", "max_distance"),
+                      ("max_normal_deg", "max_normal_deg")):
+        a, b = getattr(fast, attr), getattr(cold, attr)
+        ok = np.isfinite(b) & (b > 1e-3 * np.nanmax(b))
+        assert maxima[key] == pytest.approx(float(np.nanmax(b)), rel=1e-4)
+        # the shorter search finds each patch's maximum to within a few percent, never more
+        assert np.all(a[ok] >= 0.95 * b[ok]) and np.all(a[ok] <= b[ok] * (1 + 1e-6))
+
+
+def test_warm_started_feet_are_the_cold_feet(sheet):
+    """Points moved a little between two calls (as the sampler's stencils move) project
+    to the feet a fresh projection finds."""
+    rng = np.random.default_rng(4)
+    u = rng.uniform(0.0, 1.0, (200, 10))
+    v = rng.uniform(0.0, 1.0, (200, 10))
+    x = np.array([[tuple(sheet.valueAt(a, b) + sheet.normalAt(a, b) * 0.05) for a, b in zip(ru, rv)]
+                  for ru, rv in zip(u, v)])
+    n = np.zeros_like(x)
+    n[..., 2] = 1.0
+    warm = verify.FaceReference(sheet)
+    warm.deviation(x, n)
+    x2 = x + rng.normal(scale=0.3, size=x.shape)
+    d1, r1, a1 = warm.deviation(x2, n)
+    d2, r2, a2 = verify.FaceReference(sheet, remember=False).deviation(x2, n)
+    size = sheet.BoundBox.DiagonalLength
+    assert np.abs(d1 - d2).max() <= 1e-9 * size
+    assert np.abs(a1 - a2).max() <= 1e-6
+    assert np.allclose(r1, r2, rtol=1e-7)
