@@ -156,9 +156,9 @@ def convert(source, options=None, name=None):
     totals = {"faces": len(faces), "faces_failed": len(failed), "failed_faces": failed,
               "patches": model.patch_count(), "tri": len(model.blocks["tri"]["conn"]),
               "quad": len(model.blocks["quad"]["conn"]), "nodes": len(model.nodes),
-              "max_radial_percent": _max(f["measured"]["max_radial_percent"] for f in faces),
-              "max_normal_deg": _max(f["measured"]["max_normal_deg"] for f in faces),
-              "max_distance": _max(f["measured"]["max_distance"] for f in faces),
+              "max_radial_percent": _max(f["measured"].get("max_radial_percent") for f in faces),
+              "max_normal_deg": _max(f["measured"].get("max_normal_deg") for f in faces),
+              "max_distance": _max(f["measured"].get("max_distance") for f in faces),
               "max_gap": gap, "boundary_edges": boundary, "nonmanifold_edges": nonmanifold,
               "orientation_errors": bad_orient, "max_patch_normal_vs_corner_deg": worst_orient,
               "refine_passes": plan.passes, "preparation": prep,
@@ -243,8 +243,8 @@ class _Plan:
         self.cusps = {}          # face -> corner points where its boundary edges are tangent
         for fi, _, _, point in mesher.cusp_corners(shape):
             self.cusps.setdefault(fi, []).append(point)
-        everything = {fi: {"structured": True} for fi in range(1, len(shape.Faces) + 1)}
-        self.unstructured = {f["index"] for f in mesher.face_topology(shape, everything) if not f["structured"]}
+        self.topology = mesher.topology_base(shape)     # what planning needs of the shape, once
+        self.unstructured = {f["index"] for f in self.topology if not f["structurable"]}
         self.fallbacks = set()   # structured faces re-meshed unstructured after folding
         self.routes = {}         # face -> (mesher route, [(route, why it failed)])
         self.chain_broken = set()  # structured faces meshed freely to stop a chain of counts
@@ -255,6 +255,11 @@ class _Plan:
         self.history = {}        # face -> worst tolerance ratio of each pass
         self.frozen = set()      # faces whose refinement stopped helping
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
+        # free-form faces: meshed freely (triangles) at the sizes their curvature asks for,
+        # a size map refined where the patches miss (sizing.freeform_size_map)
+        self.size_maps = {fi: None for fi, info in enumerate(infos, start=1) if info.surface is None}
+        self.unstructured |= set(self.size_maps)
+        self.patch_errors = {}   # free-form face -> (patch centres, worst tolerance ratio per patch)
         self.refinement = {i: 1.0 for i in self.sizings}
         self.used_counts = {}    # edge -> elements of the last mesh
         self.count_floor = {}    # edge -> at least this many elements (refined faces)
@@ -290,11 +295,14 @@ class _Plan:
         for fi, info in enumerate(self.infos, start=1):
             sz = self.sizings[fi]
             steps = {k: v / self.refinement[fi] for k, v in sizing.face_steps(info, sz).items()}
+            smap = self._size_map(fi) if fi in self.size_maps else None
             for ei in self.face_edges[fi]:
                 pts = self.edge_samples.get(ei)
                 if pts is None:
                     continue
-                own[(fi, ei)] = max(own.get((fi, ei), 1), self._edge_request(fi, ei, info, steps, pts))
+                n = self._edge_request(fi, ei, info, steps, pts) if smap is None else \
+                    sizing.size_map_edge_request(smap, pts)
+                own[(fi, ei)] = max(own.get((fi, ei), 1), n)
                 requests[ei] = max(requests.get(ei, 1), own[(fi, ei)])
             # triangles on quad-ruled faces are the seed's four triangles per quad
             split = sz.element == "tri" and info.kind != "sphere"
@@ -305,6 +313,9 @@ class _Plan:
                 quads = False
             face_plans[fi] = {"quads": quads, "structured": fi not in self.unstructured,
                               "size": sizing.face_element_size(info, steps)}
+            if smap is not None:
+                # no size of its own pushed onto its edges: they follow the map (above)
+                face_plans[fi] = {"quads": False, "structured": False, "size": None, "size_map": smap}
             if info.kind == "plane" and fi in self.unstructured:
                 # a plane is exact with any mesh: its boundary nodes as the neighbours need
                 # them, the interior growing away from them (recombined quads are exact
@@ -352,6 +363,14 @@ class _Plan:
                                  edge, counts.get(edge, 1), self.count_sources[worst]))
         return face_plans, requests
 
+    def _size_map(self, fi):
+        """The size map of a free-form face: from its curvature the first time, refined
+        by refine() after that."""
+        if self.size_maps[fi] is None:
+            from NagataWB.meshing import sizing
+            self.size_maps[fi] = sizing.freeform_size_map(self.shape.Faces[fi - 1], self.infos[fi - 1], self.options)
+        return self.size_maps[fi]
+
     def _edge_request(self, fi, ei, info, steps, pts):
         from NagataWB.meshing import sizing
         uv = None
@@ -365,7 +384,7 @@ class _Plan:
     def _planned(self, face_plans, requests):
         """The mesher's own reconciled counts for these plans (one place: mesher.plan_counts)."""
         from NagataWB.meshing import mesher
-        topo = mesher.face_topology(self.shape, face_plans)
+        topo = mesher.face_topology(self.shape, face_plans, self.topology)
         return topo, mesher.plan_counts(self.shape, topo, face_plans, requests, self.name)
 
     def _break_chains(self, face_plans, requests):
@@ -449,6 +468,9 @@ class _Plan:
             if f["structured"]:
                 e = f["edges"]
                 n = counts.get(e[0], 1) * counts.get(e[1], 1)
+            elif face_plans[fi].get("size_map") is not None:
+                from NagataWB.meshing import sizing
+                n = max(boundary, sizing.size_map_patches(face_plans[fi]["size_map"], self.shape.Faces[fi - 1].Area))
             elif face_plans[fi].get("size"):
                 h = face_plans[fi]["size"]
                 n = max(boundary, int(2.3 * self.shape.Faces[fi - 1].Area / (h * h)))
@@ -488,7 +510,8 @@ class _Plan:
         from NagataWB.meshing import mesher
         mesh = mesher.mesh_shape(self.shape, face_plans, edge_counts,
                                  timeout=self.options.mesh_timeout, input_name=self.name,
-                                 poll=self.poll, edge_profiles=self.edge_profiles)
+                                 poll=self.poll, edge_profiles=self.edge_profiles,
+                                 topology=self.topology)
         self.used_counts = dict(mesh.edge_counts)
         self.mesh_failed = dict(mesh.failed)
         for fi, fm in mesh.faces.items():
@@ -599,6 +622,7 @@ class _Plan:
         self.sharp_edges = []
         for ei, faces in self.edge_faces.items():
             ids = mesh.edges.get(ei)
+            faces = [f for f in faces if f in mesh.faces]      # (not a face left out)
             if ids is None or len(ids) < 2 or len(faces) < 2:
                 continue
             worst = 0.0
@@ -645,7 +669,12 @@ class _Plan:
             if self.measured_key.get(fi) == key:
                 maxima = self.measured[fi]      # the same patches as last pass: same errors
             else:
-                _, maxima = verify.measure_face(model, fi, ref, freeform=info.surface is None)
+                per_kind, maxima = verify.measure_face(model, fi, ref, freeform=info.surface is None)
+                if fi in self.size_maps:
+                    ratios = verify.patch_ratios(per_kind, opt.tolerance_dict())
+                    centres = verify.patch_centres(model, fi)
+                    self.patch_errors[fi] = (np.concatenate([centres[k] for k in ratios]),
+                                             np.concatenate([ratios[k] for k in ratios]))
             self.measured[fi] = maxima
             self.measured_key[fi] = key
             self.patch_counts[fi] = sum(int((model.blocks[k]["face"] == fi).sum()) for k in model.KINDS)
@@ -668,6 +697,13 @@ class _Plan:
                 # in one pass; a node the file puts off its face never does): stop refining
                 self.frozen.add(fi)
             if fi in self.frozen:
+                continue
+            if fi in self.size_maps and fi in self.patch_errors:
+                # smaller sizes only around the patches that miss, by their own ratios
+                from NagataWB.meshing import sizing
+                centres, ratios = self.patch_errors[fi]
+                floor = sizing.MIN_SIZE_FRACTION * self.shape.Faces[fi - 1].BoundBox.DiagonalLength
+                self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres, ratios, min_size=floor)
                 continue
             if folded and fi not in self.fallbacks:
                 # a folded grid (a squashed corner of a three-sided face, slivers along a

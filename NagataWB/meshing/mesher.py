@@ -23,7 +23,9 @@ down.  Each face goes down a chain of routes until one gives a valid mesh:
     occ     gmsh meshes the CAD face itself (its metric), the edge counts transfinite
     occ-alt the same with another gmsh algorithm (Delaunay, then MeshAdapt)
     plane   gmsh meshes the face's boundary nodes in its scaled (u, v) plane, mapped back
-            by the exact surface (robust where gmsh's OCC import of the face fails)
+            by the exact surface (robust where gmsh's OCC import of the face fails);
+            graded planes start here (their parameter plane is the plane itself)
+    plane-tri the same without recombining into quads (recombined quads can fold)
 
 A face no route can mesh is left out: result.failed says why (every route's reason).
 Gmsh runs in `/usr/bin/python3 mesh_worker.py` processes (FreeCAD's GUI has its own
@@ -240,28 +242,41 @@ def _runs(face, edge, uc, vc):
     return None
 
 
-def face_topology(shape, face_plans=None):
+def face_topology(shape, face_plans=None, base=None):
     """meshplan face descriptions of shape.Faces: index (1-based), edges (1-based, outer
     wire in order, seams twice), structured (asked and possible: one wire of 3 or 4
     sides), degenerate (edge ids), runs (per side 'u', 'v' or None: the parameter the
-    side runs along), multiples and split (always (1, 1): the grid route needs no cut)."""
+    side runs along), multiples and split (always (1, 1): the grid route needs no cut).
+    base: topology_base(shape), when the caller plans several times."""
+    base = base if base is not None else topology_base(shape)
+    out = []
+    for entry in base:
+        plan = (face_plans or {}).get(entry["index"], {})
+        e = dict(entry)
+        e["structured"] = bool(plan.get("structured", False)) and e.pop("structurable")
+        e.pop("structurable", None)
+        out.append(e)
+    return out
+
+
+def topology_base(shape):
+    """The part of face_topology that depends on the shape alone (structurable: a grid
+    is possible there)."""
     index_of = edge_index(shape)
     out = []
     for fi, face in enumerate(shape.Faces, start=1):
-        plan = (face_plans or {}).get(fi, {})
         wires = face.Wires
         sides = [index_of(e) for e in face.OuterWire.OrderedEdges]
         edges_by_id = {index_of(e): e for e in face.Edges}
         degenerate = sorted({i for i in sides if edges_by_id[i].Degenerated})
-        structured = bool(plan.get("structured", False)) and len(wires) == 1 and len(sides) in (3, 4)
         uc, vc = _closed(face.Surface, face)
         runs = [_runs(face, edges_by_id[i], uc, vc) for i in sides]
-        entry = {"index": fi, "edges": sides, "structured": structured,
-                 "degenerate": degenerate, "runs": runs, "multiples": (1, 1), "split": (1, 1)}
         real_sides = [i for i in sides if i not in degenerate]
-        if structured and (len(set(sides)) < 2 or len(real_sides) < 2):
-            entry["structured"] = False      # a closed curve alone, or poles only
-        out.append(entry)
+        # one wire of 3 or 4 sides, not a closed curve alone nor poles only
+        structurable = (len(wires) == 1 and len(sides) in (3, 4) and len(set(sides)) >= 2
+                        and len(real_sides) >= 2)
+        out.append({"index": fi, "edges": sides, "structurable": structurable,
+                    "degenerate": degenerate, "runs": runs, "multiples": (1, 1), "split": (1, 1)})
     return out
 
 
@@ -374,15 +389,15 @@ def plan_counts(shape, topo, face_plans, edge_counts, name):
     return counts
 
 
-ROUTES_STRUCTURED = ("grid", "occ", "occ-alt", "plane")
-ROUTES_FREE = ("occ", "occ-alt", "plane")
+ROUTES_STRUCTURED = ("grid", "occ", "occ-alt", "plane", "plane-tri")
+ROUTES_FREE = ("occ", "occ-alt", "plane", "plane-tri")
 # gmsh's other 2D algorithms, tried in turn on the occ-alt route: Delaunay, MeshAdapt
 ALT_ALGORITHMS = (5, 1)
 FACE_TIMEOUT = 120.0     # seconds one face may take in gmsh before it counts as hung
 
 
 def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>", algorithm=6,
-               keep_dir=None, poll=None, workers=None, edge_profiles=None):
+               keep_dir=None, poll=None, workers=None, edge_profiles=None, topology=None):
     """Mesh `shape` conformingly (see the module doc); returns a MeshResult.
 
     algorithm: gmsh's Mesh.Algorithm for the occ route (6 Frontal-Delaunay, the default);
@@ -391,7 +406,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     gmsh runs, may raise to stop it (the workers are killed first); workers: gmsh
     processes run side by side (default: up to two, one per core); edge_profiles {edge:
     (arc lengths, target spacings)}: nodes of those edges graded to follow the spacing
-    (else equal arc lengths)."""
+    (else equal arc lengths); topology: topology_base(shape), if the caller has it."""
     if int(algorithm) not in (1, 2, 5, 6, 7, 8, 9, 11):
         raise InputError("%s: gmsh has no 2D meshing algorithm %r" % (input_name, algorithm))
     t_start = time.time()
@@ -400,13 +415,13 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     edge_counts = {int(k): int(v) for k, v in (edge_counts or {}).items()}
     _check_inputs(shape, face_plans, edge_counts, name)
     try:
-        topo = face_topology(shape, face_plans)
+        topo = face_topology(shape, face_plans, topology)
     except MeshError as exc:
         raise _named(exc, name) from None
     counts = plan_counts(shape, topo, face_plans, edge_counts, name)
     index_of = edge_index(shape)
     nodes, edge_ids, edge_params = boundary.discretise_edges(shape, counts, index_of, edge_profiles)
-    build = _FaceBuilder(shape, nodes, name)
+    build = _FaceBuilder(shape, nodes, name, set(edge_profiles or ()))
     loops, loop_error = {}, {}
     for fi, face in enumerate(shape.Faces, start=1):
         try:
@@ -423,8 +438,10 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
         if face_plans.get(fi, {}).get("grading"):
             # a graded plane: its parameter plane is the plane itself, and gmsh's own
             # transfinite edges would not follow graded boundary nodes
-            chain = ("plane",) + ROUTES_FREE[:-1]
-        routes[fi] = [r for r in chain if not (r in ("grid", "plane") and fi in loop_error)]
+            chain = ("plane", "plane-tri", "occ", "occ-alt")
+        routes[fi] = [r for r in chain if not (r in ("grid", "plane", "plane-tri") and fi in loop_error)]
+        if not face_plans.get(fi, {}).get("quads"):
+            routes[fi] = [r for r in routes[fi] if r != "plane-tri"]    # plane is triangles already
     attempts = {fi: [] for fi in routes}
     done = {}
     for f in topo:
@@ -462,7 +479,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                 ok, data = outcomes[fi]
                 if ok:
                     try:
-                        if route == "plane":
+                        if route.startswith("plane"):
                             done[fi] = build.from_plane(fi, data, loops[fi], job, face_plans.get(fi, {}))
                         else:
                             done[fi] = build.from_occ(fi, data, edge_ids, face_plans.get(fi, {}))
@@ -650,8 +667,9 @@ def _kill(proc):
 class _FaceBuilder:
     """Turns each route's output into a FaceMesh on the shared nodes, and checks it."""
 
-    def __init__(self, shape, edge_nodes, name):
+    def __init__(self, shape, edge_nodes, name, graded=()):
         self.shape, self.name = shape, name
+        self.graded = set(graded)     # edges with graded nodes (gmsh's are uniform there)
         self.points = [np.asarray(edge_nodes, float).reshape(-1, 3)]
         self.count = len(self.points[0])
         self.scale = max(shape.BoundBox.DiagonalLength, 1e-12)
@@ -673,7 +691,9 @@ class _FaceBuilder:
         face = self.shape.Faces[fi - 1]
         size = fp.get("size")
         job = {"id": fi, "route": "occ" if route.startswith("occ") else "plane",
-               "algorithm": int(algorithm), "quads": bool(fp.get("quads", False)),
+               "algorithm": int(algorithm),
+               # (plane-tri: the plane route without recombination, whose quads can fold)
+               "quads": bool(fp.get("quads", False)) and route != "plane-tri",
                "size": float(size) if size else None, "grading": fp.get("grading")}
         size_map = fp.get("size_map")
         if size_map is not None and len(size_map):
@@ -761,7 +781,7 @@ class _FaceBuilder:
         for i, p in zip(gid.tolist(), uv):
             node_uv.setdefault(i, p)
         return self._finish(fi, tri, quad, tri_uv, quad_uv, node_uv, structured=False,
-                            quads=bool(fp.get("quads", False)), strict=True)
+                            quads=bool(job["quads"]), strict=True)
 
     def from_occ(self, fi, data, edge_ids, fp):
         import FreeCAD
@@ -778,7 +798,7 @@ class _FaceBuilder:
             off = np.linalg.norm(xyz[rows] - mine, axis=1)
             limit = 0.5 * np.concatenate([spacing[:1], np.minimum(spacing[1:], spacing[:-1]), spacing[-1:]]) \
                 + 10 * self.tol
-            if (off > limit).any():
+            if (off > limit).any() and ei not in self.graded:
                 raise MeshError("mesher: face %d: gmsh's nodes on edge %d are not where the edge's "
                                 "are (off by %.3g)" % (fi, ei, float(off.max())))
             gid[rows] = ids
