@@ -124,6 +124,9 @@ def convert(source, options=None, name=None):
         # each pass takes half of what is left of the bar, so it never runs backwards
         lo, hi = 1.0 - 0.9 * 0.5 ** refine_pass, 1.0 - 0.9 * 0.5 ** (refine_pass + 1)
         _progress(options, "%s: meshing (pass %d)" % (name, refine_pass + 1), lo)
+        plan.mesh_progress = lambda k, n, p=refine_pass, lo=lo, hi=hi: _progress(
+            options, "%s: meshing, %d of %d faces done (pass %d)" % (name, k, n, p + 1),
+            lo + 0.4 * (hi - lo) * k / max(n, 1))
         mesh = plan.mesh(face_plans, edge_counts)
         timer.lap("mesh")
         _progress(options, "%s: patches (pass %d)" % (name, refine_pass + 1), lo + 0.4 * (hi - lo))
@@ -162,6 +165,7 @@ def convert(source, options=None, name=None):
               "max_gap": gap, "boundary_edges": boundary, "nonmanifold_edges": nonmanifold,
               "orientation_errors": bad_orient, "max_patch_normal_vs_corner_deg": worst_orient,
               "refine_passes": plan.passes, "preparation": prep,
+              "slowest_faces": _slowest(faces),
               "status": "ok" if not failed else "failed"}
     rep = report_mod.build(name, options, faces, totals, timer.timings)
     _progress(options, "%s: done" % name, 1.0)
@@ -192,6 +196,15 @@ def _element_quality(model):
             if hi is not None:
                 rec["max_angle_deg"] = round(max(rec["max_angle_deg"], float(hi[sel].max())), 3)
     return out
+
+
+def _slowest(faces, k=5):
+    """The k faces that took longest (mesher plus verification of the last pass): where
+    a slow conversion spent its time."""
+    def total(f):
+        return sum((f.get("seconds") or {}).values())
+    top = sorted(faces, key=total, reverse=True)[:k]
+    return [{"face": f["index"], "type": f["type"], **(f.get("seconds") or {})} for f in top if total(f) > 0]
 
 
 def _max(values):
@@ -248,6 +261,8 @@ class _Plan:
         self.fallbacks = set()   # structured faces re-meshed unstructured after folding
         self.routes = {}         # face -> (mesher route, [(route, why it failed)])
         self.chain_broken = set()  # structured faces meshed freely to stop a chain of counts
+        self.seconds = {}          # face -> {"mesh": s, "verify": s} of the last pass
+        self.mesh_progress = None  # (faces meshed, faces) while the mesher runs
         self.quality_raised = {}   # edge -> count raised for a graded plane's element quality
         self.edge_profiles = {}    # edge -> (arc length, target spacing) of graded nodes
         self.count_sources, self.estimates, self.own_requests = {}, {}, {}
@@ -511,11 +526,12 @@ class _Plan:
         mesh = mesher.mesh_shape(self.shape, face_plans, edge_counts,
                                  timeout=self.options.mesh_timeout, input_name=self.name,
                                  poll=self.poll, edge_profiles=self.edge_profiles,
-                                 topology=self.topology)
+                                 topology=self.topology, progress=self.mesh_progress)
         self.used_counts = dict(mesh.edge_counts)
         self.mesh_failed = dict(mesh.failed)
         for fi, fm in mesh.faces.items():
             self.routes[fi] = (fm.route, list(fm.attempts))
+            self.seconds.setdefault(fi, {})["mesh"] = round(fm.seconds, 3)
             if fm.route != "grid" and fi not in self.unstructured:
                 # the grid route failed there (a fold, a boundary it cannot lay out): the
                 # face is meshed freely from now on, its counts no longer paired
@@ -751,6 +767,7 @@ class _Plan:
                 "route": route if fi not in self.mesh_failed else None,
                 "counts_fixed_by": self.count_sources.get(fi, "rule"),
                 "chain_broken": fi in self.chain_broken,
+                "seconds": dict(self.seconds.get(fi, {})),
                 "estimated_patches": self.estimates.get(fi),
                 "route_attempts": [list(a) for a in attempts],
                 "predicted": dict(sz.predicted), "measured": meas,

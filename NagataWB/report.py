@@ -51,5 +51,11 @@ def to_markdown(report):
             _fmt(f.get("min_angle_deg")), _fmt(pred.get("max_abs_radial_percent")),
             _fmt(meas.get("max_radial_percent")), _fmt(pred.get("max_normal_deg")),
             _fmt(meas.get("max_normal_deg")), _fmt(meas.get("max_distance")), status))
-    lines += ["", "Time per stage (s): " + ", ".join("%s %.3f" % kv for kv in report["timings_s"].items()), ""]
+    lines += ["", "Time per stage (s): " + ", ".join("%s %.3f" % kv for kv in report["timings_s"].items())]
+    slow = tot.get("slowest_faces") or []
+    if slow:
+        lines.append("Slowest faces (s, last pass): " + ", ".join(
+            "face %d %s (%s)" % (f["face"], f["type"], ", ".join(
+                "%s %.2f" % (k, f[k]) for k in ("mesh", "verify") if k in f)) for f in slow))
+    lines.append("")
     return "\n".join(lines)

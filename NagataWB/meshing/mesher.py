@@ -85,6 +85,7 @@ class FaceMesh:
     uv_error: float = 0.0       # largest |face.valueAt(node_uv) - node| (CAD edge tolerances)
     flipped: int = 0            # elements turned to agree with face.normalAt
     route: str = ""             # the route that meshed it (see the module doc)
+    seconds: float = 0.0        # time its meshing took (every route tried)
     attempts: list = field(default_factory=list)   # [(route, why it failed)] before that
 
 
@@ -397,7 +398,8 @@ FACE_TIMEOUT = 120.0     # seconds one face may take in gmsh before it counts as
 
 
 def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>", algorithm=6,
-               keep_dir=None, poll=None, workers=None, edge_profiles=None, topology=None):
+               keep_dir=None, poll=None, workers=None, edge_profiles=None, topology=None,
+               progress=None):
     """Mesh `shape` conformingly (see the module doc); returns a MeshResult.
 
     algorithm: gmsh's Mesh.Algorithm for the occ route (6 Frontal-Delaunay, the default);
@@ -406,7 +408,8 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     gmsh runs, may raise to stop it (the workers are killed first); workers: gmsh
     processes run side by side (default: up to two, one per core); edge_profiles {edge:
     (arc lengths, target spacings)}: nodes of those edges graded to follow the spacing
-    (else equal arc lengths); topology: topology_base(shape), if the caller has it."""
+    (else equal arc lengths); topology: topology_base(shape), if the caller has it;
+    progress(faces done, faces) is called as faces are meshed, at most every 2 s."""
     if int(algorithm) not in (1, 2, 5, 6, 7, 8, 9, 11):
         raise InputError("%s: gmsh has no 2D meshing algorithm %r" % (input_name, algorithm))
     t_start = time.time()
@@ -450,15 +453,22 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             attempts[fi].append(("boundary", loop_error[fi]))
         if routes[fi] and routes[fi][0] == "grid":
             routes[fi].pop(0)
+            t_face = time.perf_counter()
             try:
                 done[fi] = build.grid(fi, loops[fi], f, counts, face_plans.get(fi, {}))
                 done[fi].route = "grid"
+                build.seconds[fi] = time.perf_counter() - t_face
             except (boundary.BoundaryError, MeshError) as exc:
                 attempts[fi].append(("grid", str(exc)))
 
     face_limit = min(float(timeout), FACE_TIMEOUT)
     alt_tried = {fi: 0 for fi in routes}
-    runner = _GmshRunner(shape, name, face_limit, poll, keep_dir, workers)
+    total = len(routes)
+
+    def report(extra):
+        if progress is not None:
+            progress(min(total, len(done) + extra), total)
+    runner = _GmshRunner(shape, name, face_limit, poll, keep_dir, workers, report)
     try:
         while True:
             jobs = {}
@@ -499,6 +509,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
               for fi in routes if fi not in done}
     for fi, fm in done.items():
         fm.attempts = list(attempts[fi])
+        fm.seconds = runner.seconds.get(fi, build.seconds.get(fi, 0.0))
     result = build.result(done, failed, edge_ids, counts, topo)
     result.seconds = time.time() - t_start
     return result
@@ -518,8 +529,10 @@ class _GmshRunner:
     """Runs face jobs in mesh_worker.py processes, several side by side; a face on which
     the worker dies or hangs gets that as its outcome and the worker goes on without it."""
 
-    def __init__(self, shape, name, face_limit, poll, keep_dir, workers):
+    def __init__(self, shape, name, face_limit, poll, keep_dir, workers, progress=None):
         self.shape, self.name, self.face_limit, self.poll = shape, name, face_limit, poll
+        self.progress = progress
+        self.seconds = {}        # face -> seconds gmsh spent on it (all its routes)
         self.keep_dir = keep_dir
         self.workers = max(1, int(workers or min(2, os.cpu_count() or 1)))
         self.root = tempfile.mkdtemp(prefix="nagata-mesh-")
@@ -552,7 +565,11 @@ class _GmshRunner:
         live = {}
         for d, g in zip(dirs, groups):
             live[d] = [self._start(d), g, time.monotonic(), None]
+        last_report = time.monotonic()
         while live:
+            if self.progress is not None and time.monotonic() - last_report >= 2.0:
+                self.progress(len(outcomes))
+                last_report = time.monotonic()
             time.sleep(POLL_S if len(live) else 0)
             if self.poll is not None:
                 try:
@@ -565,6 +582,8 @@ class _GmshRunner:
                 proc, g, started, current = live[d]
                 now_current = _read_current(d)
                 if now_current != current:
+                    if current is not None:
+                        self.seconds[current] = self.seconds.get(current, 0.0) + time.monotonic() - started
                     started, current = time.monotonic(), now_current
                     live[d][2], live[d][3] = started, current
                 rc = proc.poll()
@@ -587,6 +606,8 @@ class _GmshRunner:
                 if why is not None and current is not None and current not in outcomes:
                     outcomes[current] = (False, why)
                 left = [fi for fi in g if fi not in outcomes]
+                if current is not None:
+                    self.seconds[current] = self.seconds.get(current, 0.0) + time.monotonic() - started
                 if not left or why is None:
                     for fi in left:          # ended cleanly without them: should not happen
                         outcomes[fi] = (False, "gmsh worker ended without meshing the face")
@@ -670,6 +691,7 @@ class _FaceBuilder:
     def __init__(self, shape, edge_nodes, name, graded=()):
         self.shape, self.name = shape, name
         self.graded = set(graded)     # edges with graded nodes (gmsh's are uniform there)
+        self.seconds = {}             # face -> seconds of the in-process grid route
         self.points = [np.asarray(edge_nodes, float).reshape(-1, 3)]
         self.count = len(self.points[0])
         self.scale = max(shape.BoundBox.DiagonalLength, 1e-12)
