@@ -682,6 +682,7 @@ class _Plan:
             else:
                 ref = verify.FaceReference(self.shape.Faces[fi - 1], flip=opt.flip)
             key = _face_patch_key(model, fi)
+            t_face = time.perf_counter()
             if self.measured_key.get(fi) == key:
                 maxima = self.measured[fi]      # the same patches as last pass: same errors
             else:
@@ -691,6 +692,7 @@ class _Plan:
                     centres = verify.patch_centres(model, fi)
                     self.patch_errors[fi] = (np.concatenate([centres[k] for k in ratios]),
                                              np.concatenate([ratios[k] for k in ratios]))
+            self.seconds.setdefault(fi, {})["verify"] = round(time.perf_counter() - t_face, 3)
             self.measured[fi] = maxima
             self.measured_key[fi] = key
             self.patch_counts[fi] = sum(int((model.blocks[k]["face"] == fi).sum()) for k in model.KINDS)
