@@ -192,11 +192,14 @@ def _serve(conn, args, parent, crash_log):
                 and fault_input in ("", os.path.basename(current[0])):
             os.kill(os.getpid(), signal.SIGSEGV)
 
-    while True:
-        current[0] = conn.recv()
-        if current[0] is None:
-            return
-        conn.send(("done", convert_one(args, current[0], on_stage)))
+    try:
+        while True:
+            current[0] = conn.recv()
+            if current[0] is None:
+                return
+            conn.send(("done", convert_one(args, current[0], on_stage)))
+    except KeyboardInterrupt:   # Ctrl-C reaches the whole group: the command reports it
+        os._exit(130)
 
 
 def _convert_isolated(args):
