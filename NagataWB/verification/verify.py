@@ -259,7 +259,8 @@ class FaceReference:
         if rows is not None and mem["rows"] == rows and P % rows == 0:
             new = pts.reshape(rows, -1, 3)
             old = mem["pts"].reshape(rows, -1, 3)
-            d2 = np.einsum("mkd,mkd->mk", new, new)[:, :, None] - 2.0 * np.einsum("mkd,mjd->mkj", new, old) \
+            # squared distances within each row (a batched product: einsum does not use BLAS)
+            d2 = np.einsum("mkd,mkd->mk", new, new)[:, :, None] - 2.0 * np.matmul(new, old.transpose(0, 2, 1)) \
                 + np.einsum("mjd,mjd->mj", old, old)[:, None, :]
             j = np.argmin(d2, axis=2)
             index = (np.arange(rows)[:, None] * old.shape[1] + j).ravel()
