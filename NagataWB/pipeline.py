@@ -10,6 +10,7 @@ source: a path (STEP/IGES/BREP), a Part.Shape, or a list of Part.Face.
 """
 import math
 import os
+import re
 import time
 from dataclasses import dataclass, field
 from typing import Callable, Optional
@@ -528,9 +529,11 @@ class _Plan:
                                  poll=self.poll, edge_profiles=self.edge_profiles,
                                  topology=self.topology, progress=self.mesh_progress)
         self.used_counts = dict(mesh.edge_counts)
-        self.mesh_failed = dict(mesh.failed)
+        # (the mesher numbers faces as the prepared shape does; the report row says which)
+        self.mesh_failed = {fi: re.sub(r"mesher: face \d+: ", "", why) for fi, why in mesh.failed.items()}
         for fi, fm in mesh.faces.items():
-            self.routes[fi] = (fm.route, list(fm.attempts))
+            self.routes[fi] = (fm.route, [(r, re.sub(r"mesher: face \d+: ", "", why))
+                                          for r, why in fm.attempts])
             self.seconds.setdefault(fi, {})["mesh"] = round(fm.seconds, 3)
             if fm.route != "grid" and fi not in self.unstructured:
                 # the grid route failed there (a fold, a boundary it cannot lay out): the

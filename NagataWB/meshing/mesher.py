@@ -885,8 +885,9 @@ class _FaceBuilder:
             raise MeshError("mesher: face %d: no elements" % fi)
         ids = np.unique(np.concatenate([tri.ravel(), quad.ravel()]))
         pts = self.node_xyz(ids)
-        # coincident nodes on one face mean a folded or doubled mesh
-        cell = np.round(pts / (100.0 * self.tol)).astype(np.int64)
+        # coincident nodes on one face mean a folded or doubled mesh (nodes of a grid near
+        # a collapsed corner of a thin face can be close: only true coincidence counts)
+        cell = np.round(pts / (0.01 * self.tol)).astype(np.int64)
         _, first, repeats = np.unique(cell, axis=0, return_index=True, return_counts=True)
         if (repeats > 1).any():
             where = pts[first[np.argmax(repeats)]]
