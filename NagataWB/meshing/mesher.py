@@ -468,7 +468,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     def report(extra):
         if progress is not None:
             progress(min(total, len(done) + extra), total)
-    runner = _GmshRunner(shape, name, face_limit, poll, keep_dir, workers, report)
+    runner = None
     try:
         while True:
             jobs = {}
@@ -484,6 +484,11 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                 jobs[fi] = (route, build.job(fi, route, alg, fp, counts, edge_ids, loops.get(fi)))
             if not jobs:
                 break
+            if runner is None:
+                try:
+                    runner = _GmshRunner(shape, name, face_limit, poll, keep_dir, workers, report)
+                except MeshError as exc:
+                    raise _named(exc, name) from None
             outcomes = runner.run({fi: j for fi, (_, j) in jobs.items()})
             for fi, (route, job) in jobs.items():
                 ok, data = outcomes[fi]
@@ -503,13 +508,14 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                 else:
                     routes[fi].pop(0)
     finally:
-        runner.close()
+        if runner is not None:
+            runner.close()
 
     failed = {fi: "; ".join("%s: %s" % a for a in attempts[fi]) or "no route"
               for fi in routes if fi not in done}
     for fi, fm in done.items():
         fm.attempts = list(attempts[fi])
-        fm.seconds = runner.seconds.get(fi, build.seconds.get(fi, 0.0))
+        fm.seconds = (runner.seconds if runner else {}).get(fi, build.seconds.get(fi, 0.0))
     result = build.result(done, failed, edge_ids, counts, topo)
     result.seconds = time.time() - t_start
     return result
@@ -605,6 +611,9 @@ class _GmshRunner:
                         outcomes[fi] = got
                 if why is not None and current is not None and current not in outcomes:
                     outcomes[current] = (False, why)
+                    # the restarted worker must go on after it, not meet it again
+                    with open(os.path.join(d, "face_%d.err" % current), "w") as fh:
+                        fh.write(why)
                 left = [fi for fi in g if fi not in outcomes]
                 if current is not None:
                     self.seconds[current] = self.seconds.get(current, 0.0) + time.monotonic() - started
@@ -896,6 +905,8 @@ class _FaceBuilder:
         allp = self.node_xyz(slice(None))
         tri, tri_uv, ft = _orient(tri, tri_uv, allp, face)
         quad, quad_uv, fq = _orient(quad, quad_uv, allp, face)
+        # (a flipped [P, B, C, P] is [P, P, C, B]: back to the form the patches expect)
+        quad, quad_uv, _ = boundary.tidy_collapsed(quad, quad_uv)
         total = len(tri) + len(quad)
         if strict and 0 < ft + fq < total:
             raise MeshError("mesher: face %d: the mesh is folded (%d of %d elements turn the other "
