@@ -291,7 +291,7 @@ def face_curvatures(face, u, v):
     nurbs = None
     if bspline.supports(face.Surface):
         try:
-            nurbs = bspline.NurbsSurface.from_freecad(face.Surface)
+            nurbs = bspline.NurbsSurface.from_freecad(face.Surface, box=face.ParameterRange)
         except bspline.BSplineError:
             nurbs = None
     if nurbs is not None:

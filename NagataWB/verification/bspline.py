@@ -22,7 +22,10 @@ construction), and parameters are wrapped into that period before evaluation.
 import numpy as np
 from scipy.interpolate import BSpline
 
-SUPPORTED = ("BSplineSurface", "BezierSurface")
+SUPPORTED = ("BSplineSurface", "BezierSurface", "SurfaceOfExtrusion")
+# an extrusion C(u) + v d is read as the B-spline surface of degree 1 in v through the
+# curve's poles at the two ends of the face's v range (exact: linear in v, weights of u only)
+EXTRUDED_CURVES = ("BSplineCurve", "BezierCurve")
 # relative agreement of the non-periodic copy with the original surface
 COPY_RTOL = 1e-9
 # a foot whose |S_u x S_v| is below this fraction of the face's typical value has no
@@ -38,7 +41,10 @@ class BSplineError(ValueError):
 
 
 def supports(surface):
-    return type(surface).__name__ in SUPPORTED
+    kind = type(surface).__name__
+    if kind == "SurfaceOfExtrusion":
+        return type(surface.BasisCurve).__name__ in EXTRUDED_CURVES
+    return kind in SUPPORTED
 
 
 class NurbsSurface:
@@ -79,14 +85,21 @@ class NurbsSurface:
         self._patches = {}
 
     @classmethod
-    def from_freecad(cls, surface, check=True):
-        """From a Part.BSplineSurface or Part.BezierSurface.  A Bezier surface is read as
-        the B-spline with its poles and end knots of multiplicity degree + 1 (FreeCAD
-        0.20's BezierSurface.toBSpline() approximates: 44 x 16 poles for a rational 4 x 3
-        net, 3e-10 off)."""
+    def from_freecad(cls, surface, check=True, box=None):
+        """From a Part.BSplineSurface or Part.BezierSurface, or a Part.SurfaceOfExtrusion
+        of a B-spline or Bezier curve over the parameter box (u0, u1, v0, v1) of its face
+        (an extrusion is unbounded in v).  A Bezier surface is read as the B-spline with
+        its poles and end knots of multiplicity degree + 1 (FreeCAD 0.20's
+        BezierSurface.toBSpline() approximates: 44 x 16 poles for a rational 4 x 3 net,
+        3e-10 off)."""
         kind = type(surface).__name__
-        if kind not in SUPPORTED:
+        if kind not in SUPPORTED or not supports(surface):
             raise BSplineError("surface: a %s is not a B-spline or Bezier surface" % kind)
+        if kind == "SurfaceOfExtrusion":
+            out = cls._extrusion(surface, box)
+            if check:
+                out.check_against(surface, box=box)
+            return out
         original = surface
         bezier = kind == "BezierSurface"
         periods = (None, None) if bezier else (surface.UPeriod() if surface.isUPeriodic() else None,
@@ -110,10 +123,34 @@ class NurbsSurface:
             out.check_against(original)
         return out
 
-    def check_against(self, surface, n=5):
+    @classmethod
+    def _extrusion(cls, surface, box):
+        if box is None:
+            raise BSplineError("surface: an extrusion needs its face's parameter box")
+        _, _, v0, v1 = box
+        if not (np.isfinite(v0) and np.isfinite(v1) and v1 > v0):
+            raise BSplineError("surface: extrusion over an empty or unbounded v range [%g, %g]" % (v0, v1))
+        curve = surface.BasisCurve
+        period = None
+        if type(curve).__name__ == "BezierCurve":
+            knots = np.repeat([0.0, 1.0], curve.Degree + 1)
+        else:
+            if curve.isPeriodic():
+                period = curve.period()
+                curve = curve.copy()
+                curve.setNotPeriodic()
+            knots = np.repeat(curve.getKnots(), curve.getMultiplicities())
+        poles = np.array([tuple(p) for p in curve.getPoles()], dtype=float)
+        weights = np.array(curve.getWeights(), dtype=float)
+        d = np.array(tuple(surface.Direction), dtype=float)
+        net = np.stack([poles + v0 * d, poles + v1 * d], axis=1)
+        return cls(net, np.stack([weights, weights], axis=1), knots, [v0, v0, v1, v1], curve.Degree, 1, period, None)
+
+    def check_against(self, surface, n=5, box=None):
         """Raise BSplineError unless this agrees with the FreeCAD surface on an n x n grid
-        over its parameter bounds (the unperiodic copy and the knot reading)."""
-        u0, u1, v0, v1 = surface.bounds()
+        over its parameter bounds, or the box (u0, u1, v0, v1) given (the unperiodic copy
+        and the knot reading)."""
+        u0, u1, v0, v1 = surface.bounds() if box is None else box
         us, vs = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
         ours = self.evaluate(us.ravel(), vs.ravel(), 0)[0]
         theirs = np.array([tuple(surface.value(a, b)) for a, b in zip(us.ravel(), vs.ravel())])

@@ -34,7 +34,8 @@ class FaceReference:
 
     Projection by Gauss-Newton on the face's surface from the nearest point of a sample
     grid over the face's parameter box, clamped to that box.  B-spline and Bezier
-    surfaces (most free-form CAD faces) are evaluated with numpy (NagataWB.verification.bspline): the
+    surfaces (most free-form CAD faces) and extrusions of B-spline or Bezier curves are
+    evaluated with numpy (NagataWB.verification.bspline): the
     whole array of points is projected at once, and the radius of curvature is the one
     at each point's own foot.  Other surfaces (offset, revolved free-form curves, ...) go
     through FreeCAD one point at a time: OCC's own Surface.parameter() costs about 2 ms
@@ -76,7 +77,7 @@ class FaceReference:
         self.nurbs = None
         if vectorise and bspline.supports(self.surface):
             try:
-                self.nurbs = bspline.NurbsSurface.from_freecad(self.surface)
+                self.nurbs = bspline.NurbsSurface.from_freecad(self.surface, box=self.box)
             except bspline.BSplineError:
                 self.nurbs = None       # not read faithfully: FreeCAD answers instead
         if self.nurbs is not None:

@@ -298,3 +298,35 @@ def test_measure_face_takes_the_vector_search_on_vectorised_faces():
                      iterations=verify.FREEFORM_ITERATIONS, starts=verify.FREEFORM_STARTS)
     assert slow_maxima["max_normal_deg"] == pytest.approx(float(coarse.max_normal_deg.max()), rel=1e-6)
     assert slow_maxima["max_normal_deg"] <= maxima["max_normal_deg"] * (1 + 1e-9)
+
+
+def test_extrusion_of_a_bspline_curve_takes_the_numpy_path():
+    """SurfaceOfExtrusion C(u) + v d of a (periodic or open) B-spline curve: read as a
+    B-spline surface of degree 1 in v over the face's v range, FreeCAD's answers."""
+    open_curve = Part.BSplineCurve()
+    open_curve.interpolate([Vector(0, 0, 0), Vector(10, 4, 1), Vector(20, -3, 0), Vector(30, 2, -1)])
+    closed = Part.BSplineCurve()
+    closed.interpolate([Vector(10 * math.cos(a), 6 * math.sin(a), math.sin(3 * a))
+                        for a in np.linspace(0, 2 * math.pi, 9)[:-1]], PeriodicFlag=True)
+    assert closed.isPeriodic()
+    for curve, direction in ((open_curve, Vector(0.2, 0.1, 1).normalize()), (closed, Vector(0, 0, 1))):
+        surface = Part.SurfaceOfExtrusion(curve, direction)
+        face = surface.toShape(curve.FirstParameter, curve.LastParameter, -2.0, 7.0)
+        ref = FaceReference(face)
+        assert ref.vectorised
+        x, n = off_surface_points(face, np.random.default_rng(12), rows=10, per_row=6, offset=0.2)
+        d1, r1, a1 = ref.deviation(x, n)
+        size = face.BoundBox.DiagonalLength
+        # the exact distance, across the seam of the closed one too (where the FreeCAD
+        # path, clamped to the box, stops at the seam: 1.4e-3 off on one of these points)
+        exact = np.array([face.distToShape(Part.Vertex(Vector(*p)))[0] for p in x.reshape(-1, 3)])
+        assert np.abs(np.abs(d1.ravel()) - exact).max() <= RTOL * size
+        if not curve.isPeriodic():
+            d2, r2, a2 = FaceReference(face, vectorise=False).deviation(x, n)
+            assert np.abs(d1 - d2).max() <= RTOL * size
+            assert np.abs(a1 - a2).max() <= 1e-6
+            both = np.isfinite(r2[:, 0])
+            assert np.allclose(r1[both, 0], r2[both, 0], rtol=1e-7)
+    # without the face's box an extrusion has no v range to read
+    with pytest.raises(bspline.BSplineError):
+        bspline.NurbsSurface.from_freecad(Part.SurfaceOfExtrusion(open_curve, Vector(0, 0, 1)))
