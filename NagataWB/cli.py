@@ -202,6 +202,9 @@ def _serve(conn, args, parent, crash_log):
         os._exit(130)
 
 
+HEARTBEAT_S = 10.0     # longest silence on standard error while an input converts
+
+
 def _convert_isolated(args):
     """convert_one for every input, in up to --jobs worker processes (_serve): an input
     whose worker dies is reported with the stage it died in, and a new worker takes the
@@ -230,12 +233,29 @@ def _convert_isolated(args):
         there.close()
         workers.append([proc, here, None, None, log])
 
+    heard = {}       # worker process -> when it last told us anything
+
     def receive(w):
         kind, value = w[1].recv()
+        heard[w[0]] = time.monotonic()
         if kind == "stage":
             w[3] = value
         else:
             results[w[2][0]], w[2] = value, None
+
+    def heartbeat():
+        # a long stage says nothing of its own (one large face's verification): tell the
+        # user every HEARTBEAT_S that the input is still being worked on, and where
+        now = time.monotonic()
+        for w in workers:
+            if w[2] is None or args.quiet:
+                continue
+            last = heard.setdefault(w[0], now)
+            if now - last >= HEARTBEAT_S:
+                sys.stderr.write("[...] %s: still %s (%.0f s since its last progress line)\n"
+                                 % (w[2][1], w[3] or "starting", now - last))
+                sys.stderr.flush()
+                heard[w[0]] = now
 
     def died(w):
         proc, conn, job, stage, log = w
@@ -268,7 +288,9 @@ def _convert_isolated(args):
             by_key = {}
             for w in workers:
                 by_key[w[1]] = by_key[w[0].sentinel] = w
-            for ready in wait(list(by_key)):
+            ready_list = wait(list(by_key), timeout=HEARTBEAT_S / 2)
+            heartbeat()
+            for ready in ready_list:
                 w = by_key[ready]
                 if w not in workers:
                     continue
