@@ -11,12 +11,14 @@ MeshError: a crash, also below Python, or a failure no route gets around), never
 
 
 class NagataError(Exception):
-    """Base class; `exit_code` is what the converter returns for it."""
-    exit_code = 2
+    """Base class; `exit_code` is what the converter returns for it (3, an internal
+    failure, unless the subclass is a bad input, option or output)."""
+    exit_code = 3
 
 
 class InputError(NagataError):
     """Bad input file, shape or option: nothing is written."""
+    exit_code = 2
 
 
 class InternalError(NagataError):
@@ -32,11 +34,3 @@ class MeshError(NagataError):
 
 class CapExceeded(InputError):
     """The tolerance would need more patches than the configured cap."""
-
-
-class FoldedGrid(MeshError):
-    """A structured grid came out folded on one face; the caller may mesh it freely."""
-
-    def __init__(self, message, face):
-        super().__init__(message)
-        self.face = face

@@ -33,6 +33,7 @@ class OutputExists(InputError):
 
 class OutputError(NagataError):
     """The output cannot be written (missing or unwritable folder, full disk, ...)."""
+    exit_code = 2
 
 
 def check_target(path, force=False):

@@ -26,6 +26,9 @@ down.  Each face goes down a chain of routes until one gives a valid mesh:
             by the exact surface (robust where gmsh's OCC import of the face fails);
             graded planes start here (their parameter plane is the plane itself)
     plane-tri the same without recombining into quads (recombined quads can fold)
+    occ-tri the last resort, without gmsh: OpenCASCADE's own triangulation points of the
+            face with the boundary nodes, Delaunay-triangulated in the parameter plane,
+            taken only if every boundary segment survives
 
 A face no route can mesh is left out: result.failed says why (every route's reason).
 Gmsh runs in `/usr/bin/python3 mesh_worker.py` processes (FreeCAD's GUI has its own
@@ -37,7 +40,6 @@ import json
 import math
 import os
 import shutil
-import signal
 import subprocess
 import tempfile
 import time
@@ -46,7 +48,8 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from NagataWB.meshing import boundary, meshplan
-from NagataWB.errors import FoldedGrid, InputError, MeshError
+from NagataWB import childproc
+from NagataWB.errors import InputError, MeshError
 
 POLL_S = 0.2     # how often a running mesher checks for the caller's cancel
 WORKER = os.path.join(os.path.dirname(os.path.abspath(__file__)), "mesh_worker.py")
@@ -56,10 +59,10 @@ SYSTEM_PYTHON = "/usr/bin/python3"
 def worker_python():
     """The interpreter that runs the worker: $NAGATA_PYTHON or /usr/bin/python3 (it must
     import Debian's gmsh, so never FreeCAD's binary or another Python)."""
-    path = os.environ.get("NAGATA_PYTHON") or SYSTEM_PYTHON
-    if not (os.path.isfile(path) and os.access(path, os.X_OK)):
+    path = childproc.python()
+    if path is None:
         raise MeshError("mesher: no Python interpreter at %s to run gmsh in (set NAGATA_PYTHON)"
-                        % path)
+                        % (os.environ.get("NAGATA_PYTHON") or SYSTEM_PYTHON))
     return path
 
 
@@ -378,8 +381,8 @@ def plan_counts(shape, topo, face_plans, edge_counts, name):
         try:
             counts = meshplan.plan_edge_counts(
                 topo, {e: n for e, n in requested.items() if e in on_faces}, face_requests)
-        except meshplan.PlanError as exc:
-            raise InputError("%s: %s" % (name, exc)) from None
+        except meshplan.PlanError as exc:      # our own plan disagrees with itself: a defect
+            raise MeshError("%s: %s" % (name, exc)) from None
         raised = {e: n for e, n in match_cusp_spacing(lengths, counts, cusps).items()
                   if n > requested.get(e, 1)}
         if not raised:
@@ -390,8 +393,9 @@ def plan_counts(shape, topo, face_plans, edge_counts, name):
     return counts
 
 
-ROUTES_STRUCTURED = ("grid", "occ", "occ-alt", "plane", "plane-tri")
-ROUTES_FREE = ("occ", "occ-alt", "plane", "plane-tri")
+ROUTES_STRUCTURED = ("grid", "occ", "occ-alt", "plane", "plane-tri", "occ-tri")
+ROUTES_FREE = ("occ", "occ-alt", "plane", "plane-tri", "occ-tri")
+IN_PROCESS = ("grid", "occ-tri")      # routes that need no gmsh
 # gmsh's other 2D algorithms, tried in turn on the occ-alt route: Delaunay, MeshAdapt
 ALT_ALGORITHMS = (5, 1)
 FACE_TIMEOUT = 120.0     # seconds one face may take in gmsh before it counts as hung
@@ -441,8 +445,9 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
         if face_plans.get(fi, {}).get("grading"):
             # a graded plane: its parameter plane is the plane itself, and gmsh's own
             # transfinite edges would not follow graded boundary nodes
-            chain = ("plane", "plane-tri", "occ", "occ-alt")
-        routes[fi] = [r for r in chain if not (r in ("grid", "plane", "plane-tri") and fi in loop_error)]
+            chain = ("plane", "plane-tri", "occ", "occ-alt", "occ-tri")
+        routes[fi] = [r for r in chain
+                      if not (r in ("grid", "plane", "plane-tri", "occ-tri") and fi in loop_error)]
         if not face_plans.get(fi, {}).get("quads"):
             routes[fi] = [r for r in routes[fi] if r != "plane-tri"]    # plane is triangles already
     attempts = {fi: [] for fi in routes}
@@ -473,6 +478,15 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
         while True:
             jobs = {}
             for fi in routes:
+                while fi not in done and routes[fi] and routes[fi][0] == "occ-tri":
+                    routes[fi].pop(0)
+                    try:
+                        done[fi] = build.occ_tri(fi, loops[fi], face_plans.get(fi, {}))
+                        done[fi].route = "occ-tri"
+                    except (boundary.BoundaryError, MeshError) as exc:
+                        attempts[fi].append(("occ-tri", str(exc)))
+                    except Exception as exc:      # OCC refusing to triangulate the face
+                        attempts[fi].append(("occ-tri", "OCC: %s" % (str(exc).strip() or type(exc).__name__)))
                 if fi in done or not routes[fi]:
                     continue
                 route = routes[fi][0]
@@ -622,7 +636,10 @@ class _GmshRunner:
                         outcomes[fi] = (False, "gmsh worker ended without meshing the face")
                     del live[d]
                     continue
-                os.remove(os.path.join(d, "current"))
+                try:
+                    os.remove(os.path.join(d, "current"))
+                except FileNotFoundError:    # killed between two faces
+                    pass
                 live[d] = [self._start(d), g, time.monotonic(), None]
         return outcomes
 
@@ -663,33 +680,16 @@ def _result(d, fi):
 def _death(rc, log_path):
     try:
         with open(log_path, errors="replace") as fh:
-            detail = _tail(fh.read())
+            detail = childproc.tail(fh.read(), 300)
     except OSError:
         detail = ""
-    if rc < 0:
-        try:
-            signame = signal.Signals(-rc).name
-        except ValueError:
-            signame = "unknown"
-        what = "gmsh crashed (signal %d, %s)" % (-rc, signame)
-    else:
-        what = "gmsh worker exited with status %d" % rc
+    how = childproc.Outcome(rc, "").died()
+    what = "gmsh " + how if rc < 0 else "gmsh worker " + how
     return what + ((": " + detail) if detail else "")
 
 
-def _tail(text, n=300):
-    lines = [ln.strip() for ln in text.splitlines() if ln.strip()]
-    errors = [ln for ln in lines if "rror" in ln or "xception" in ln or "terminate" in ln]
-    pick = errors[-2:] if errors else lines[-1:]
-    return " | ".join(pick)[-n:]
-
-
 def _kill(proc):
-    try:
-        os.killpg(proc.pid, signal.SIGKILL)
-    except ProcessLookupError:
-        pass
-    proc.wait()
+    childproc.kill(proc)
 
 
 # ---------------------------------------------------------------- faces from the routes
@@ -793,6 +793,81 @@ class _FaceBuilder:
             node_uv.setdefault(i, p)
         return self._finish(fi, np.zeros((0, 3), np.int64), quad, np.zeros((0, 3, 2)), quad_uv,
                             node_uv, structured=True, quads=bool(fp.get("quads", True)), strict=True)
+
+    def occ_tri(self, fi, loops, fp):
+        """The last route, without gmsh: OpenCASCADE's own triangulation points of the face
+        (face.tessellate) inside its boundary nodes, triangulated together (scipy's
+        Delaunay) in the scaled parameter plane; taken only if every boundary segment is a
+        triangle edge (the boundary conforms) and nothing folds."""
+        import FreeCAD
+        from scipy.spatial import Delaunay
+        face = self.shape.Faces[fi - 1]
+        bids = np.concatenate([lp.ids() for lp in loops])
+        buv = np.concatenate([lp.uv() for lp in loops])
+        su, sv = boundary.metric_scales(face, buv)
+        scale = np.array([su, sv])
+        bxy = buv * scale
+        segments, first = [], 0
+        for lp in loops:
+            n = len(lp.ids())
+            k = np.arange(n)
+            segments.append(np.stack([first + k, first + (k + 1) % n], axis=1))
+            first += n
+        segments = np.concatenate(segments)
+        bxyz = self.node_xyz(bids)
+        seg_len = np.linalg.norm(bxyz[segments[:, 1]] - bxyz[segments[:, 0]], axis=1)
+        spacing = float(np.median(seg_len[seg_len > 0])) if (seg_len > 0).any() else 1e-3 * self.scale
+        size = float(fp.get("size") or spacing)
+        pts, _ = face.tessellate(max(0.05 * size, self.tol))
+        pts = np.array([tuple(p) for p in pts]).reshape(-1, 3)
+        s = face.Surface
+        uv = np.array([s.parameter(FreeCAD.Vector(*p)) for p in pts]).reshape(-1, 2)
+        lo, hi = buv.min(axis=0), buv.max(axis=0)
+        for axis, periodic, period in ((0, s.isUPeriodic(), s.UPeriod() if s.isUPeriodic() else 0),
+                                       (1, s.isVPeriodic(), s.VPeriod() if s.isVPeriodic() else 0)):
+            if periodic:     # into the boundary's own range of the periodic parameter
+                mid = 0.5 * (lo[axis] + hi[axis])
+                uv[:, axis] -= period * np.round((uv[:, axis] - mid) / period)
+        xy = uv * scale
+        if len(xy):
+            # away from the boundary by half of each segment's length (OCC's own boundary
+            # points lie on the arcs between ours, just outside their chords)
+            keep = _inside(xy, bxy, segments)
+            a, b = bxy[segments[:, 0]], bxy[segments[:, 1]]
+            seg2 = np.linalg.norm(b - a, axis=1)
+            for k in range(0, len(xy), 2048):
+                p = xy[k:k + 2048, None, :]
+                t = np.clip(np.einsum("psk,sk->ps", p - a[None], b - a) / np.maximum(seg2 ** 2, 1e-300), 0, 1)
+                d = np.linalg.norm(p - (a[None] + t[..., None] * (b - a)[None]), axis=2)
+                keep[k:k + 2048] &= (d > 0.5 * np.maximum(seg2, 1e-300)[None]).all(axis=1)
+            xy, uv = xy[keep], uv[keep]
+            if len(xy):       # OCC's points can be dense: no two closer than half the size
+                _, first_of = np.unique(np.round(xy / (0.5 * size)).astype(np.int64), axis=0,
+                                        return_index=True)
+                xy, uv = xy[np.sort(first_of)], uv[np.sort(first_of)]
+        allxy = np.concatenate([bxy, xy])
+        # four far points, so that no point of ours is on the hull (qhull drops points on
+        # a hull edge, the nodes of a straight boundary); their triangles are outside
+        lo2, hi2 = allxy.min(axis=0), allxy.max(axis=0)
+        ext = 10.0 * max(float((hi2 - lo2).max()), 1e-300)
+        frame = np.array([[lo2[0] - ext, lo2[1] - ext], [hi2[0] + ext, lo2[1] - ext],
+                          [hi2[0] + ext, hi2[1] + ext], [lo2[0] - ext, hi2[1] + ext]])
+        tri = Delaunay(np.concatenate([allxy, frame])).simplices
+        tri = tri[(tri < len(allxy)).all(axis=1)]
+        centre = allxy[tri].mean(axis=1)
+        tri = tri[_inside(centre, bxy, segments)]
+        have = {tuple(e) for t in np.sort(tri, axis=1).tolist() for e in ((t[0], t[1]), (t[1], t[2]), (t[0], t[2]))}
+        missing = sum(1 for a, b in np.sort(segments, axis=1).tolist() if (a, b) not in have)
+        if missing:
+            raise MeshError("mesher: face %d: the triangulation lost %d boundary segments" % (fi, missing))
+        xyz = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in uv]).reshape(-1, 3)
+        gid = np.concatenate([bids, self._new_nodes(xyz)])
+        alluv = np.concatenate([buv, uv])
+        node_uv = {}
+        for i, p in zip(gid.tolist(), alluv):
+            node_uv.setdefault(i, p)
+        return self._finish(fi, gid[tri], np.zeros((0, 4), np.int64), alluv[tri], np.zeros((0, 4, 2)),
+                            node_uv, structured=False, quads=False, strict=True)
 
     def from_plane(self, fi, data, loops, job, fp):
         face = self.shape.Faces[fi - 1]
@@ -956,6 +1031,16 @@ class _FaceBuilder:
         used_counts = {ei: len(v) - 1 for ei, v in edges.items() if ei not in degenerate}
         return MeshResult(input_name=self.name, nodes=nodes_all[used], faces=done, edges=edges,
                           edge_counts=used_counts, degenerate_edges=degenerate, failed=failed)
+
+
+def _inside(points, loop_xy, segments):
+    """Even-odd test of points (P, 2) against the polygon(s) of the given segments."""
+    a, b = loop_xy[segments[:, 0]], loop_xy[segments[:, 1]]
+    x, y = points[:, 0:1], points[:, 1:2]
+    crosses = (a[None, :, 1] > y) != (b[None, :, 1] > y)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        xs = a[None, :, 0] + (y - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / (b[None, :, 1] - a[None, :, 1])
+    return (crosses & (x < xs)).sum(axis=1) % 2 == 1
 
 
 # ---------------------------------------------------------------- (u, v) and orientation

@@ -61,8 +61,6 @@ def _json_model(path):
 
 # ---------------------------------------------------------------- meshing worker
 
-@pytest.mark.xfail(strict=True, reason="assemble.join_smooth_edge: KeyError on a face no mesher "
-                   "route meshed (issue 11 item 1: such a face is left out, the rest written)")
 @pytest.mark.parametrize("fault, words", [("abort", "gmsh crashed (signal 6, SIGABRT)"),
                                           ("exit", "gmsh worker exited with status 7"),
                                           ("hang", "gmsh took more than 3 s")])

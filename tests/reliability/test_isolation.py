@@ -187,8 +187,8 @@ def test_exit_codes_of_the_error_classes():
     from NagataWB.exporters import output
     for cls in (errors.InputError, errors.CapExceeded, output.OutputError, output.OutputExists):
         assert cls("x").exit_code == 2, cls
-    for cls in (errors.InternalError, errors.MeshError, errors.FoldedGrid):
-        assert (cls("x") if cls is not errors.FoldedGrid else cls("x", 1)).exit_code == 3, cls
+    for cls in (errors.InternalError, errors.MeshError):
+        assert cls("x").exit_code == 3, cls
 
 
 # ---------------------------------------------------------------- forced crashes, command
