@@ -36,6 +36,12 @@ def to_markdown(report):
                 "refine_passes", "status"):
         if key in tot:
             lines.append("| %s | %s |" % (key, _fmt(tot[key])))
+    prep = tot.get("preparation")
+    if isinstance(prep, dict) and prep.get("route"):
+        tried = prep.get("route_attempts") or []
+        lines += ["", "Shape prepared by route `%s`%s." % (prep["route"], "".join(
+            "; `%s` %s" % (a[0], a[1]) if isinstance(a, (list, tuple)) and len(a) > 1 else ""
+            for a in tried))]
     lines += ["", "| face | type | rule | quads | triangles | counts | counts fixed by | route "
               "| min angle deg | predicted radial % | measured radial % "
               "| predicted normal deg | measured normal deg | measured distance | status |",
