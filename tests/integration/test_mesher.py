@@ -8,19 +8,22 @@ import time
 import numpy as np
 import pytest
 
-from conftest import SHARED_CAD
+from conftest import ROOT, SHARED_CAD
 
 FreeCAD = pytest.importorskip("FreeCAD")
 import Part  # noqa: E402  (FreeCAD must come first)
 
-from NagataWB.meshing import mesher  # noqa: E402
+from NagataWB.meshing import mesher, meshplan  # noqa: E402
 from NagataWB.errors import InputError, MeshError  # noqa: E402
 
 
-def edge_faces(shape):
-    """{edge index: [face indices]} (1-based), from the faces' edge lists."""
+def edge_faces(shape, faces=None):
+    """{edge index: [face indices]} (1-based), from the faces' edge lists (only the faces
+    in `faces` if given)."""
     out = {}
     for fi, face in enumerate(shape.Faces, start=1):
+        if faces is not None and fi not in faces:
+            continue
         for e in face.Edges:
             for ei, E in enumerate(shape.Edges, start=1):
                 if E.isSame(e):
@@ -42,17 +45,43 @@ def mesh_edge_uses(result):
     return uses
 
 
+ROUTES = {"grid", "occ", "occ-alt5", "occ-alt1", "plane", "plane-tri", "occ-tri"}
+
+
 def check_mesh(shape, result, closed=True, uv_tol=None):
-    """Asserts the properties mesh_shape promises; returns a few measured figures."""
+    """Asserts the properties mesh_shape promises; returns a few measured figures.  Faces
+    in result.failed are left out of the mesh: the meshed rest must still conform, open
+    only along the CAD edges of the failed faces."""
     size = shape.BoundBox.DiagonalLength
     nodes = result.nodes
+    assert set(result.faces) | set(result.failed) == set(range(1, len(shape.Faces) + 1))
+    assert not set(result.faces) & set(result.failed)
+    assert all(result.failed[fi] for fi in result.failed)       # a reason for each
+    for fi, f in result.faces.items():
+        assert f.route in ROUTES and f.pieces == 1, (fi, f.route, f.pieces)
+        assert f.structured == (f.route == "grid"), (fi, f.route)
+        assert all(r != f.route and why for r, why in f.attempts), (fi, f.attempts)
+        # collapsed quads (poles, apexes, collapsed corners) are [P, B, C, P]: exactly one
+        # repeated corner, at positions 3 and 0
+        q = f.quad
+        distinct = np.array([len(set(row)) for row in q.tolist()], int).reshape(-1)
+        assert (distinct >= 3).all(), fi
+        assert ((distinct == 4) | (q[:, 0] == q[:, 3])).all(), \
+            (fi, "collapsed quads not [P, B, C, P]", q[(distinct == 3) & (q[:, 0] != q[:, 3])][:3].tolist())
     uses = mesh_edge_uses(result)
-    # conformity: on a closed solid every mesh edge is used twice (no hanging node, no gap)
+    # conformity: on a closed solid every mesh edge is used twice (no hanging node, no gap),
+    # but once along a CAD edge of a face left out
     if closed:
-        bad = {e: u for e, u in uses.items() if len(u) != 2}
+        open_edges = set()
+        for ei, ff in edge_faces(shape, result.failed).items():
+            ids = result.edges.get(ei)
+            if ids is not None:
+                open_edges.update(zip(np.minimum(ids[:-1], ids[1:]).tolist(), np.maximum(ids[:-1], ids[1:]).tolist()))
+        bad = {e: u for e, u in uses.items() if len(u) != (1 if e in open_edges else 2)}
         assert not bad, "mesh edges not used exactly twice: %s" % list(bad.items())[:5]
-    # along each CAD edge: consecutive nodes are mesh edges used by exactly its faces
-    ef = edge_faces(shape)
+    # along each CAD edge: consecutive nodes are mesh edges used by exactly its meshed faces
+    ef = edge_faces(shape, result.faces)
+    ef_all = edge_faces(shape)
     for ei, ids in result.edges.items():
         if ei in result.degenerate_edges:
             continue
@@ -72,7 +101,7 @@ def check_mesh(shape, result, closed=True, uv_tol=None):
         assert (np.diff(t) > 0).all(), (ei, t)
         for a, b in zip(ids[:-1], ids[1:]):
             faces_here = sorted(uses[(min(a, b), max(a, b))])
-            want = sorted(ef[ei]) if len(ef[ei]) > 1 or not closed else sorted(ef[ei] * 2)
+            want = sorted(ef[ei]) if len(ef_all[ei]) > 1 or not closed else sorted(ef[ei] * 2)
             assert faces_here == want, (ei, faces_here, want)
     # a node on a CAD edge is on the edge's curve, which may stand off the face's surface
     # by the edge's tolerance (STEP files): allow that there, 1e-7 of the size elsewhere
@@ -132,40 +161,49 @@ def counts_by_length(shape, h):
             if not e.Degenerated}
 
 
-def structured_counts_hold(shape, result, requested):
-    """On every structured face each side has the planned count (>= the request) and the
-    face has the element total a transfinite grid of those counts has."""
-    topo = {t["index"]: t for t in mesher.face_topology(shape, all_faces(shape))}
-    for fi, f in result.faces.items():
-        if not f.structured:
+def planned(shape, plans, requested):
+    """The counts mesh_shape plans (meshplan through mesher.plan_counts), degenerate edges
+    (poles) included."""
+    topo = mesher.face_topology(shape, plans)
+    return topo, mesher.plan_counts(shape, topo, plans, requested, "test")
+
+
+def collapsed(quad):
+    """Mask of the collapsed quads [P, B, C, P]."""
+    return quad[:, 0] == quad[:, 3]
+
+
+def structured_counts_hold(shape, result, requested, plans=None):
+    """Every face the plan structures is meshed by the grid route with the planned counts
+    (>= the request; opposite sides equal), and has exactly the elements a transfinite grid
+    of those counts has: quads, with one row of collapsed quads [P, B, C, P] along each pole
+    side and at the collapsed corner of a 3-sided face (two triangles per quad and one per
+    collapsed quad when triangles are asked)."""
+    plans = plans or all_faces(shape)
+    topo, counts = planned(shape, plans, requested)
+    for ei, n in result.edge_counts.items():
+        assert n == counts[ei] >= requested.get(ei, 1), (ei, n, counts[ei])
+    for t in topo:
+        fi = t["index"]
+        if not t["structured"] or fi not in result.faces:
             continue
-        sides = topo[fi]["edges"]
-        n = [result.edge_counts.get(e) for e in sides]
-        for e in sides:
-            if e in requested:
-                assert result.edge_counts[e] >= requested[e]
-        real = [x for x, e in zip(n, sides) if e not in result.degenerate_edges]
-        if len(sides) == 4 and len(real) == 4:
+        f = result.faces[fi]
+        assert f.route == "grid" and f.structured, (fi, f.route, f.attempts)
+        sides = t["edges"]
+        n = [counts[e] for e in sides]
+        if len(sides) == 4:
             assert n[0] == n[2] and n[1] == n[3], (fi, n)
-            along, across, collapsed = n[0], n[1], False
+            cells = n[0] * n[1]
+            rows = sum(n[k] for k, e in enumerate(sides) if e in t["degenerate"])
         else:
-            # one collapsed corner (pole, apex or the first corner of a triangle): its two
-            # sides are equal and its first row of cells are triangles
-            if len(sides) == 4:
-                pole = next(k for k, e in enumerate(sides) if e in result.degenerate_edges)
-                along, across = n[(pole + 2) % 4], n[(pole + 1) % 4]
-                assert n[(pole + 1) % 4] == n[(pole + 3) % 4], (fi, n)
-            else:
-                k = next(j for j in range(3) if n[j - 1] == n[j])
-                along, across = n[(k + 1) % 3], n[k]
-            collapsed = True
-        cells = along * across
+            k = meshplan.choose_apex({"edges": sides}, counts)
+            cells, rows = n[k] * n[(k + 1) % 3], n[(k + 1) % 3]
         if f.quads:
-            assert len(f.quad) + len(f.tri) == cells, (fi, len(f.quad), len(f.tri), cells)
-            assert len(f.tri) == (along if collapsed else 0), (fi, len(f.tri))
+            assert len(f.tri) == 0 and len(f.quad) == cells, (fi, len(f.tri), len(f.quad), cells)
+            assert collapsed(f.quad).sum() == rows, (fi, collapsed(f.quad).sum(), rows)
         else:
             assert len(f.quad) == 0
-            assert len(f.tri) == 2 * cells - (along if collapsed else 0), (fi, len(f.tri), cells)
+            assert len(f.tri) == 2 * cells - rows, (fi, len(f.tri), cells, rows)
 
 
 def test_box_structured_quads_with_counts_per_direction():
@@ -202,10 +240,16 @@ def test_filleted_box():
     r = mesher.mesh_shape(shape, all_faces(shape), req, input_name="filleted box")
     check_mesh(shape, r)
     structured_counts_hold(shape, r, req)
-    assert all(f.structured for f in r.faces.values())
-    # the 8 corner blends each collapse one corner: triangles there, reported
-    corner_faces = [i for i, c in r.counts.items() if c["pole_triangles"]]
+    assert all(f.structured and f.route == "grid" for f in r.faces.values())
+    # the 8 corner blends each collapse one corner: a row of collapsed quads there
+    corner_faces = [i for i, f in r.faces.items() if collapsed(f.quad).any()]
     assert len(corner_faces) == 8
+    topo = {t["index"]: t for t in mesher.face_topology(shape, all_faces(shape))}
+    assert all(len(topo[i]["edges"]) == 3 or topo[i]["degenerate"] for i in corner_faces)
+    tri = mesher.mesh_shape(shape, all_faces(shape, quads=False), req, input_name="filleted box")
+    check_mesh(shape, tri)
+    structured_counts_hold(shape, tri, req, all_faces(shape, quads=False))
+    assert sorted(i for i, c in tri.counts.items() if c["pole_triangles"]) == sorted(corner_faces)
 
 
 @pytest.mark.parametrize("quads", [True, False])
@@ -217,37 +261,54 @@ def test_cylinder_periodic_face_with_seam(quads):
     req = {seam: 5, circles[0]: 15, circles[1]: 12}
     r = mesher.mesh_shape(cyl, all_faces(cyl, quads=quads), req, input_name="cylinder")
     check_mesh(cyl, r)
-    # 15 is odd: the face is halved at the opposite meridian, so both circles get 16
-    assert r.edge_counts[circles[0]] == r.edge_counts[circles[1]] == 16
+    # the seam is a side of the parameter rectangle, nothing is halved: the circles are
+    # opposite sides and take the larger request, odd as it is
+    assert r.edge_counts[circles[0]] == r.edge_counts[circles[1]] == 15
     assert r.edge_counts[seam] == 5
     f = r.faces[lateral]
-    assert f.structured and f.pieces == 2
+    assert f.structured and f.route == "grid" and f.pieces == 1 and f.attempts == []
     if quads:
-        assert len(f.quad) == 16 * 5 and len(f.tri) == 0
+        assert len(f.quad) == 15 * 5 and len(f.tri) == 0
     else:
-        assert len(f.tri) == 2 * 16 * 5
+        assert len(f.tri) == 2 * 15 * 5 and len(f.quad) == 0
     # the seam's nodes appear once and the circle's node list closes on itself
     assert r.edges[circles[0]][0] == r.edges[circles[0]][-1]
-    assert len(set(r.edges[circles[0]].tolist())) == 16
+    assert len(set(r.edges[circles[0]].tolist())) == 15
+    assert len(f.node_ids) == 15 * 6
+    # the two columns of elements at the seam take its two u (0 and 2 pi): every element's
+    # corners span less than an element in u
+    cuv = f.quad_uv if quads else f.tri_uv
+    assert (np.ptp(cuv[:, :, 0], axis=1) < 2 * math.pi / 15 + 1e-9).all()
+    assert np.isclose(cuv[:, :, 0].min(), 0.0) and np.isclose(cuv[:, :, 0].max(), 2 * math.pi)
 
 
-def test_sphere_poles_triangles_reported():
+def test_sphere_grid_with_collapsed_pole_quads():
     sph = Part.makeSphere(5)
     seam = next(i for i, e in enumerate(sph.Edges, start=1) if not e.Degenerated)
     r = mesher.mesh_shape(sph, {1: {"structured": True, "quads": True}}, {seam: 8},
                           input_name="sphere")
     check_mesh(sph, r)
+    structured_counts_hold(sph, r, {seam: 8}, {1: {"structured": True, "quads": True}})
     f = r.faces[1]
-    assert f.pieces == 4 and f.structured
+    assert f.pieces == 1 and f.structured and f.route == "grid"
     assert len(r.degenerate_edges) == 2 and len(f.pole_nodes) == 2
-    # around each pole: u count from the aspect ratio (equator / meridian = 2): 16
-    n_u = r.counts[1]["pole_triangles"] // 2
-    assert n_u == 16
-    assert len(f.quad) == 16 * 8 - 2 * 16
+    assert sorted(f.pole_nodes.tolist()) == sorted(r.degenerate_edges.values())
+    # one grid of 16 (round, from the aspect ratio equator / meridian = 2) x 8 quads; the
+    # rows at the poles are 16 collapsed quads [P, B, C, P] each, no triangles
+    assert len(f.quad) == 16 * 8 and len(f.tri) == 0
+    at_pole = f.quad[collapsed(f.quad)]
+    assert len(at_pole) == 2 * 16
+    assert sorted(np.unique(at_pole[:, 0], return_counts=True)[1].tolist()) == [16, 16]
+    assert set(at_pole[:, 0].tolist()) == set(f.pole_nodes.tolist())
+    assert not np.isin(f.quad[~collapsed(f.quad)], f.pole_nodes).any()
+    # nodes: 7 rings of 16 between the poles, and the two poles
+    assert len(r.nodes) == 7 * 16 + 2
     tri = mesher.mesh_shape(sph, {1: {"structured": True, "quads": False}}, {seam: 8},
                             input_name="sphere")
     check_mesh(sph, tri)
-    assert len(tri.faces[1].quad) == 0
+    t = tri.faces[1]
+    assert len(t.quad) == 0 and len(t.tri) == 2 * 16 * 8 - 2 * 16
+    assert tri.counts[1]["pole_triangles"] == 2 * 16
 
 
 def test_cone_frustum_and_apex():
@@ -261,8 +322,19 @@ def test_cone_frustum_and_apex():
     r = mesher.mesh_shape(cone, all_faces(cone), counts_by_length(cone, 1.0), input_name="cone")
     check_mesh(cone, r)
     lateral = next(i for i, f in enumerate(cone.Faces, start=1) if type(f.Surface).__name__ == "Cone")
-    c = r.counts[lateral]
-    assert c["structured"] and c["pole_triangles"] == c["tri"] > 0
+    structured_counts_hold(cone, r, counts_by_length(cone, 1.0))
+    f = r.faces[lateral]
+    base = next(i for i, e in enumerate(cone.Edges, start=1) if type(e.Curve).__name__ == "Circle"
+                and not e.Degenerated)
+    # the apex row: one collapsed quad [apex, B, C, apex] per base element
+    assert f.structured and len(f.tri) == 0 and len(f.pole_nodes) == 1
+    assert collapsed(f.quad).sum() == r.edge_counts[base]
+    assert set(f.quad[collapsed(f.quad)][:, 0].tolist()) == set(f.pole_nodes.tolist())
+    tri = mesher.mesh_shape(cone, all_faces(cone, quads=False), counts_by_length(cone, 1.0),
+                            input_name="cone")
+    check_mesh(cone, tri)
+    c = tri.counts[lateral]
+    assert c["structured"] and c["quad"] == 0 and c["pole_triangles"] == r.edge_counts[base]
 
 
 def test_torus_doubly_periodic():
@@ -270,7 +342,7 @@ def test_torus_doubly_periodic():
     req = {1: 24, 2: 8}
     r = mesher.mesh_shape(torus, {1: {"structured": True, "quads": True}}, req, input_name="torus")
     check_mesh(torus, r)
-    assert r.faces[1].pieces == 4
+    assert r.faces[1].pieces == 1 and r.faces[1].route == "grid"
     assert len(r.faces[1].quad) == 24 * 8
     assert len(r.nodes) == 24 * 8
 
@@ -294,18 +366,19 @@ def test_partial_periodic_faces(name):
     check_mesh(shape, r)
     structured_counts_hold(shape, r, req)
     curved = [i for i, f in enumerate(shape.Faces, start=1) if type(f.Surface).__name__ != "Plane"]
-    # a lune has only two corners (its poles): no transfinite grid, meshed unstructured
-    assert all(r.faces[i].structured == (name != "lune") for i in curved)
+    # every curved face is one grid, the lune too (its poles are two sides of its
+    # parameter rectangle)
+    assert all(r.faces[i].structured and r.faces[i].route == "grid" for i in curved)
 
 
 def test_cut_cylinders():
     V = FreeCAD.Vector
-    # cylinder cut by an inclined plane: the seamed face is halved, the cut lines trimmed
+    # cylinder cut by an inclined plane: the seamed face is one grid, the cut lines trimmed
     cutter = Part.makeBox(40, 40, 40, V(-20, -20, 12))
     cutter.rotate(V(0, 0, 12), V(1, 0, 0), 20)
     oblique = Part.makeCylinder(5, 20).cut(cutter)
     # cylinder drilled across: the bore (one wire: two closed intersection curves and a
-    # seam) is halved; the cut touches the outer face's edges, which must stay its own
+    # seam) is one grid; the cut touches the outer face's edges, which must stay its own
     drilled = Part.makeCylinder(5, 20).cut(Part.makeCylinder(1.5, 20, V(0, -10, 10), V(0, 1, 0)))
     for name, shape in (("oblique", oblique), ("drilled", drilled)):
         req = counts_by_length(shape, shape.BoundBox.DiagonalLength / 25)
@@ -314,7 +387,7 @@ def test_cut_cylinders():
         structured_counts_hold(shape, r, req)
         for i, f in enumerate(shape.Faces, start=1):
             if type(f.Surface).__name__ == "Cylinder" and len(f.Wires) == 1:
-                assert r.faces[i].structured and r.faces[i].pieces == 2, (name, i)
+                assert r.faces[i].structured and r.faces[i].route == "grid", (name, i)
             elif len(f.Wires) > 1:
                 assert not r.faces[i].structured
 
@@ -351,42 +424,139 @@ def test_shared_cad_files(name):
     assert r.seconds < 30
 
 
+def deadline(seconds):
+    """A poll for mesh_shape that stops it after `seconds` (a mesher that loops must fail
+    the test, not hang the suite)."""
+    end = time.monotonic() + seconds
+
+    def poll():
+        if time.monotonic() > end:
+            raise RuntimeError("mesh_shape still running after %g s" % seconds)
+    return poll
+
+
 @pytest.mark.parametrize("algorithm,cause", [(8, "gmsh crashed (signal 11, SIGSEGV)"),
                                              (7, "gmsh crashed (signal 6, SIGABRT): Error   : BAMG failed")])
-def test_real_gmsh_crash_is_a_mesh_error(algorithm, cause):
-    # on this CATIA cone gmsh 4.8's algorithm 8 segfaults and BAMG (7) aborts (seen here)
+def test_real_gmsh_crash_costs_a_route_and_the_face_falls_back(algorithm, cause):
+    # on this CATIA cone gmsh 4.8's algorithm 8 segfaults and BAMG (7) aborts (seen here):
+    # each face it kills goes on to the next route (gmsh's Delaunay) and is meshed there
     shape = Part.read(os.path.join(SHARED_CAD, "occt_OCC8842_cone_CATIA.igs"))
-    with pytest.raises(MeshError) as info:
-        mesher.mesh_shape(shape, all_faces(shape, structured=False),
-                          counts_by_length(shape, shape.BoundBox.DiagonalLength / 10),
-                          input_name="occt_OCC8842_cone_CATIA.igs", algorithm=algorithm)
-    msg = str(info.value)
-    assert msg.startswith("occt_OCC8842_cone_CATIA.igs: " + cause)
-    # the same input with the default algorithm meshes: the caller survived and goes on
-    r = mesher.mesh_shape(shape, all_faces(shape, structured=False),
-                          counts_by_length(shape, shape.BoundBox.DiagonalLength / 10),
-                          input_name="occt_OCC8842_cone_CATIA.igs")
+    req = counts_by_length(shape, shape.BoundBox.DiagonalLength / 10)
+    r = mesher.mesh_shape(shape, all_faces(shape, structured=False), req,
+                          input_name="occt_OCC8842_cone_CATIA.igs", algorithm=algorithm, poll=deadline(90))
     check_mesh(shape, r, closed=False)
+    assert r.failed == {} and sorted(r.faces) == [1, 2, 3]
+    fell = {fi: f for fi, f in r.faces.items() if f.attempts}
+    assert fell, "gmsh did not crash here any more: find another input"
+    for fi, f in fell.items():
+        assert f.route == "occ-alt5", (fi, f.route)
+        assert [a[0] for a in f.attempts] == ["occ"] and f.attempts[0][1].startswith(cause), f.attempts
+    for fi, f in r.faces.items():
+        if not f.attempts:
+            assert f.route == "occ"
 
 
-@pytest.mark.parametrize("fault,expect", [("abort", "gmsh crashed (signal 6, SIGABRT)"),
-                                          ("exit", "gmsh worker exited with status 7")])
-def test_forced_crash_is_a_mesh_error(monkeypatch, fault, expect):
+def gmsh_routes(chain):
+    """The gmsh routes of a route chain in the order tried (occ-alt once per algorithm)."""
+    out = []
+    for r in chain:
+        if r == "occ-alt":
+            out += ["occ-alt%d" % a for a in mesher.ALT_ALGORITHMS]
+        elif r not in getattr(mesher, "IN_PROCESS", ("grid",)):
+            out.append(r)
+    return out
+
+
+def attempts_of(result, fi):
+    """[(route, why)] tried on face fi: its FaceMesh's attempts, or parsed from failed."""
+    if fi in result.faces:
+        return list(result.faces[fi].attempts)
+    return [tuple(part.split(": ", 1)) for part in result.failed[fi].split("; ")
+            if part.split(": ", 1)[0] in ROUTES]
+
+
+def check_gmsh_deaths(result, faces, why):
+    """On each face: every gmsh route of its chain was tried and died with `why`; the face
+    is then either meshed by a route without gmsh or left out."""
+    want = gmsh_routes(mesher.ROUTES_FREE)
+    for fi in faces:
+        tried = attempts_of(result, fi)
+        died = [(r, w) for r, w in tried if r in want]
+        assert died == [(r, why) for r in want], (fi, tried)
+        if fi in result.faces:
+            assert result.faces[fi].route in getattr(mesher, "IN_PROCESS", ()), result.faces[fi].route
+
+
+def holed_plate():
+    """A plate with a hole: its two holed faces need gmsh, the rest are grids."""
+    plate = Part.makeBox(40, 30, 2).cut(Part.makeCylinder(5, 2, FreeCAD.Vector(20, 15, 0)))
+    holed = [i for i, f in enumerate(plate.Faces, start=1) if len(f.Wires) > 1]
+    assert len(holed) == 2
+    return plate, holed
+
+
+@pytest.mark.parametrize("fault,expect,workers", [("abort", "gmsh crashed (signal 6, SIGABRT)", 1),
+                                                  ("exit", "gmsh worker exited with status 7", 2)])
+def test_forced_crash_leaves_out_only_the_faces_gmsh_must_mesh(monkeypatch, fault, expect, workers):
+    # every gmsh run dies: the structured faces still mesh by the grid route, the holed
+    # faces end in result.failed with each route's death named; the rest conforms, open
+    # only along the holed faces' edges (workers=1: both faces in one worker, which must
+    # go on after a death on the first)
     monkeypatch.setenv("NAGATA_MESH_WORKER_FAULT", fault)
-    box = Part.makeBox(1, 1, 1)
-    with pytest.raises(MeshError) as info:
-        mesher.mesh_shape(box, all_faces(box), {}, input_name="box.brep")
-    assert str(info.value).startswith("box.brep: " + expect)
+    plate, holed = holed_plate()
+    req = counts_by_length(plate, 4.0)
+    r = mesher.mesh_shape(plate, all_faces(plate), req, input_name="plate.brep", workers=workers,
+                          poll=deadline(60))
+    check_mesh(plate, r)
+    structured_counts_hold(plate, r, req)
+    assert set(r.failed) <= set(holed)
+    assert all(f.route == "grid" and f.attempts == [] for fi, f in r.faces.items() if fi not in holed)
+    check_gmsh_deaths(r, holed, expect)
 
 
-def test_forced_hang_times_out(monkeypatch):
+def test_forced_hang_is_cut_by_the_face_limit(monkeypatch):
     monkeypatch.setenv("NAGATA_MESH_WORKER_FAULT", "hang")
-    box = Part.makeBox(1, 1, 1)
+    plate, holed = holed_plate()
     t0 = time.time()
-    with pytest.raises(MeshError) as info:
-        mesher.mesh_shape(box, all_faces(box), {}, input_name="box.brep", timeout=2)
-    assert str(info.value) == "box.brep: gmsh timed out after 2 s"
-    assert time.time() - t0 < 10
+    r = mesher.mesh_shape(plate, all_faces(plate), counts_by_length(plate, 4.0), input_name="plate.brep",
+                          timeout=0.5, poll=deadline(60))
+    check_mesh(plate, r)
+    assert set(r.failed) <= set(holed)
+    check_gmsh_deaths(r, holed, "gmsh took more than 0.5 s")
+    # half a second per gmsh route and face, not FACE_TIMEOUT
+    assert time.time() - t0 < mesher.FACE_TIMEOUT / 2
+
+
+def test_face_limit_is_capped(monkeypatch):
+    # a caller's longer timeout does not lift the per-face limit above FACE_TIMEOUT
+    monkeypatch.setenv("NAGATA_MESH_WORKER_FAULT", "hang")
+    monkeypatch.setattr(mesher, "FACE_TIMEOUT", 0.5)
+    plate, holed = holed_plate()
+    r = mesher.mesh_shape(plate, all_faces(plate), counts_by_length(plate, 4.0), input_name="plate.brep",
+                          timeout=600, poll=deadline(60))
+    check_gmsh_deaths(r, holed, "gmsh took more than 0.5 s")
+
+
+def test_collapsed_quads_keep_their_form_when_flipped():
+    # reversed shapes: every grid element is flipped to agree with face.normalAt, and the
+    # pole/apex quads must come out [P, C, B, P], not [P, P, C, B]
+    for name, shape in (("cone", Part.makeCone(5, 0, 10).reversed()),
+                        ("sphere", Part.makeSphere(5).reversed())):
+        req = counts_by_length(shape, 2.0)
+        r = mesher.mesh_shape(shape, all_faces(shape), req, input_name=name)
+        check_mesh(shape, r)
+        structured_counts_hold(shape, r, req)
+        curved = next(f for f in r.faces.values() if len(f.pole_nodes))
+        assert curved.flipped == len(curved.quad) and collapsed(curved.quad).any()
+
+
+def test_grid_faces_need_no_gmsh(monkeypatch):
+    # a shape of structured faces only never starts gmsh: no interpreter is looked for
+    monkeypatch.setenv("NAGATA_PYTHON", "/nonexistent/python3")
+    box = Part.makeBox(1, 2, 3)
+    r = mesher.mesh_shape(box, all_faces(box), {}, input_name="box")
+    check_mesh(box, r)
+    assert {f.route for f in r.faces.values()} == {"grid"}
 
 
 def test_bad_inputs_are_input_errors(monkeypatch):
@@ -397,7 +567,7 @@ def test_bad_inputs_are_input_errors(monkeypatch):
         mesher.mesh_shape(box, {}, {2: 0}, input_name="box")
     monkeypatch.setenv("NAGATA_PYTHON", "/nonexistent/python3")
     with pytest.raises(MeshError, match="^box: no Python interpreter at /nonexistent/python3"):
-        mesher.mesh_shape(box, {}, {}, input_name="box")
+        mesher.mesh_shape(box, {}, {}, input_name="box")     # unstructured: gmsh needed
 
 
 def test_worker_interpreter_is_the_system_python():
@@ -418,10 +588,13 @@ try:
                           {i: 2 for i in range(1, 13)}, input_name="box")
     out.write("MESHED %d %s %d\n" % (len(r.nodes), sys.executable, FreeCAD.GuiUp))
     os.environ["NAGATA_MESH_WORKER_FAULT"] = "abort"
-    try:
-        mesher.mesh_shape(box, {}, {}, input_name="box")
-    except MeshError as e:
-        out.write("CAUGHT %s\n" % e)
+    plans = {i: {"structured": i > 2, "quads": True} for i in range(1, 7)}
+    r = mesher.mesh_shape(box, plans, {i: 2 for i in range(1, 13)}, input_name="box")
+    first = (r.faces[1].attempts[0][1] if 1 in r.faces and r.faces[1].attempts
+             else r.failed.get(1, ": ").split("; ")[0].split(": ", 1)[1])
+    out.write("FACES %s %s\n" % (sorted(set(r.faces) | set(r.failed)), all(
+        fi in r.failed or r.faces[fi].route in mesher.IN_PROCESS for fi in (1, 2))))
+    out.write("FIRST %s\n" % first)
     rc = 0
 except Exception as e:
     out.write("FAILED %s %s\n" % (type(e).__name__, e))
@@ -450,7 +623,7 @@ def test_caller_inside_freecad_survives_a_crash(tmp_path, front):
     script = tmp_path / "mesh_in_freecad.py"
     script.write_text(IN_FREECAD_SCRIPT)
     out_file = tmp_path / "out.txt"
-    env = dict(os.environ, NAGATA_ROOT=os.path.dirname(os.path.dirname(mesher.__file__)),
+    env = dict(os.environ, NAGATA_ROOT=ROOT,
                NAGATA_OUT=str(out_file))
     env.pop("NAGATA_MESH_WORKER_FAULT", None)
     if front == "freecadcmd":
@@ -466,59 +639,69 @@ def test_caller_inside_freecad_survives_a_crash(tmp_path, front):
     binary, gui_up = lines[0].split()[2:4]
     assert lines[0].startswith("MESHED 26 ") and "freecad" in os.path.basename(binary).lower()
     assert gui_up == ("1" if front == "gui" else "0")
-    assert lines[1] == "CAUGHT box: gmsh crashed (signal 6, SIGABRT)"
+    # faces 1 and 2 need gmsh, whose every run aborts: they are left out, FreeCAD goes on
+    # faces 1 and 2 need gmsh, whose every run aborts: they lose their gmsh routes (left
+    # out, or meshed by a route without gmsh), FreeCAD goes on
+    assert lines[1] == "FACES [1, 2, 3, 4, 5, 6] True", lines
+    assert lines[2] == "FIRST gmsh crashed (signal 6, SIGABRT)", lines
 
 
-def test_worker_refuses_a_plan_that_does_not_match_the_shape(tmp_path):
-    # the worker matches gmsh's entities to the plan by geometry and says so when it cannot
+def test_worker_reports_a_job_it_cannot_match_and_goes_on(tmp_path):
+    # the worker matches gmsh's curves of the face to the job's CAD edges by geometry: a
+    # job that does not match gets face_ID.err (one line), the next job is still meshed
     import json
+    import shutil
     import subprocess
     box = Part.makeBox(10, 20, 30)
-    box.exportBrep(str(tmp_path / "shape.brep"))
+    face = box.Faces[0]
+    face.exportBrep(str(tmp_path / "face_1.brep"))
+    shutil.copy(str(tmp_path / "face_1.brep"), str(tmp_path / "face_2.brep"))
 
-    def plan(shift):
-        faces = [{"id": k, "area": f.Area, "center": list(f.CenterOfMass + shift),
-                  "structured": False, "quads": False, "size": None, "corners": []}
-                 for k, f in enumerate(box.Faces)]
-        edges = []
-        for k, e in enumerate(box.Edges):
+    def curves(shift):
+        out = []
+        for k, e in enumerate(face.Edges, start=1):
             t0, t1 = e.FirstParameter, e.LastParameter
-            edges.append({"id": k, "length": e.Length, "count": 2, "faces": [
-                j for j, f in enumerate(box.Faces) if any(x.isSame(e) for x in f.Edges)],
-                "first": list(e.valueAt(t0)), "last": list(e.valueAt(t1)),
-                "mid": list(e.valueAt(0.5 * (t0 + t1))), "second": list(e.valueAt(t0 + 0.25 * (t1 - t0))),
-                "q1": list(e.valueAt(0.75 * t0 + 0.25 * t1)), "q3": list(e.valueAt(0.25 * t0 + 0.75 * t1))})
-        return {"faces": faces, "edges": edges, "scale": box.BoundBox.DiagonalLength}
+            mid = list(e.valueAt(0.5 * (t0 + t1)))
+            mid[0] += shift if k == 2 else 0.0
+            out.append({"edge": k, "count": 3, "first": list(e.valueAt(t0)), "last": list(e.valueAt(t1)),
+                        "mid": mid, "second": list(e.valueAt(t0 + (t1 - t0) / 6.0)), "spacing": e.Length / 3})
+        return out
 
-    def run(p):
-        (tmp_path / "plan.json").write_text(json.dumps(p))
-        for f in ("error.json", "mesh.npz"):
-            if (tmp_path / f).exists():
-                (tmp_path / f).unlink()
-        env = {k: v for k, v in os.environ.items() if k != "NAGATA_MESH_WORKER_FAULT"}
+    job = {"route": "occ", "algorithm": 6, "quads": False, "size": None, "grading": None}
+    jobs = [dict(job, id=1, brep="face_1.brep", curves=curves(1.0)),
+            dict(job, id=2, brep="face_2.brep", curves=curves(0.0))]
+    (tmp_path / "jobs.json").write_text(json.dumps({"scale": box.BoundBox.DiagonalLength, "jobs": jobs}))
+    env = {k: v for k, v in os.environ.items() if k != "NAGATA_MESH_WORKER_FAULT"}
+
+    def run():
         return subprocess.run([mesher.worker_python(), mesher.WORKER, str(tmp_path)], env=env,
                               capture_output=True, text=True, timeout=60).returncode
-
-    assert run(plan(FreeCAD.Vector())) == 0
-    with np.load(tmp_path / "mesh.npz") as data:
-        assert len(data["node_tags"]) >= 8 + 12       # corners and edge midpoints at least
-        assert all(len(data["edge_%d" % k]) == 3 for k in range(12))
-    assert run(plan(FreeCAD.Vector(0.5, 0, 0))) == 3
-    msg = json.loads((tmp_path / "error.json").read_text())["message"]
-    assert msg.startswith("cannot match gmsh entities to FreeCAD's: no gmsh face matches plan face")
-    p = plan(FreeCAD.Vector())
-    p["edges"][4]["mid"][0] += 1.0
-    assert run(p) == 3
-    msg = json.loads((tmp_path / "error.json").read_text())["message"]
-    assert "plan edge 4" in msg
+    assert run() == 0
+    assert (tmp_path / "face_1.err").read_text() == "no gmsh curve for CAD edge 2"
+    assert not (tmp_path / "face_1.npz").exists()
+    with np.load(tmp_path / "face_2.npz") as data:
+        xyz = data["node_xyz"]
+        for k, e in enumerate(face.Edges, start=1):
+            rows = data["edge_%d" % k]
+            assert len(rows) == 4          # count 3: both ends and two inside
+            t = [e.Curve.parameter(FreeCAD.Vector(*xyz[i])) for i in rows]
+            assert np.allclose(xyz[rows[0]], tuple(e.valueAt(e.FirstParameter)))
+            assert (np.diff(t) > 0).all()  # in the CAD edge's parameter order
+        assert len(data["tri"]) > 0 and len(data["quad"]) == 0
+    # a restart skips the jobs that have their result (the runner's restart after a death)
+    before = {f: (tmp_path / f).stat().st_mtime_ns for f in ("face_1.err", "face_2.npz")}
+    assert run() == 0
+    assert {f: (tmp_path / f).stat().st_mtime_ns for f in before} == before
 
 
 def test_fault_hook_is_ignored_outside_pytest(monkeypatch):
     monkeypatch.setenv("NAGATA_MESH_WORKER_FAULT", "abort")
     monkeypatch.delenv("PYTEST_CURRENT_TEST", raising=False)
     box = Part.makeBox(1, 1, 1)
-    r = mesher.mesh_shape(box, all_faces(box), {}, input_name="box")
+    # unstructured: gmsh meshes every face (grids would never start it)
+    r = mesher.mesh_shape(box, all_faces(box, structured=False), {}, input_name="box", poll=deadline(60))
     check_mesh(box, r)
+    assert r.failed == {} and {f.route for f in r.faces.values()} == {"occ"}
 
 
 def test_free_edges_are_left_alone():

@@ -62,7 +62,8 @@ def test_unstructured_faces_only_share_counts():
 
 
 def test_seam_face_with_even_multiples():
-    # a full cylinder: circles 1, 3, seam 2 twice; halved before meshing -> even circles
+    # multiples (a face cut in m pieces needs counts divisible by m): the mesher no longer
+    # cuts periodic faces (face_topology gives (1, 1)), but the planner keeps the rule
     faces = [quad(1, [1, 2, 3, 2], multiples=(2, 1)), quad(2, [1], structured=False),
              quad(3, [3], structured=False)]
     counts = plan_edge_counts(faces, {1: 15, 3: 12, 2: 5})
