@@ -317,7 +317,7 @@ class _Plan:
                 if pts is None:
                     continue
                 n = self._edge_request(fi, ei, info, steps, pts) if smap is None else \
-                    sizing.size_map_edge_request(smap, pts)
+                    self._map_edge_request(ei, smap, pts)
                 own[(fi, ei)] = max(own.get((fi, ei), 1), n)
                 requests[ei] = max(requests.get(ei, 1), own[(fi, ei)])
             # triangles on quad-ruled faces are the seed's four triangles per quad
@@ -386,6 +386,17 @@ class _Plan:
             from NagataWB.meshing import sizing
             self.size_maps[fi] = sizing.freeform_size_map(self.shape.Faces[fi - 1], self.infos[fi - 1], self.options)
         return self.size_maps[fi]
+
+    def _map_edge_request(self, ei, smap, pts):
+        """Elements of an edge of a size-map face: evenly spaced nodes (the mesher's
+        default), no coarser than the smallest size of the map along the edge; at the
+        mean count (sizing.size_map_edge_request, the integral of 1 / size) the edge's
+        most curved stretch would be coarser than the map asks there.  (Nodes graded by
+        the map through edge_profiles, tried on models.bspline_sheet, made its passes
+        grow 9 602 -> 31 470 patches in three refinements: not used until understood.)"""
+        from NagataWB.meshing import sizing
+        h = sizing.map_sizes(smap, pts)
+        return max(1, int(math.ceil(self.shape.Edges[ei - 1].Length / float(h.min()) - 1e-9)))
 
     def _edge_request(self, fi, ei, info, steps, pts):
         from NagataWB.meshing import sizing
