@@ -232,12 +232,12 @@ def shape_topology(shape):
 # a patch normal this far from the surface's is a fold of the patch, not an approximation error
 FOLD_DEG = 30.0
 # element size growth away from a plane's boundary (size = boundary spacing + this x distance)
-PLANE_GRADING = 0.5
+PLANE_GRADING = 1.0
 # a structured face whose paired count exceeds what its edges need by this factor (and
 # slack) is meshed freely: the chain of grids carrying that count stops there
 CHAIN_RATIO, CHAIN_SLACK = 3.0, 8
 # a graded plane's edge spacing at most this times the size grown from the rest of its boundary
-QUALITY_JUMP = 4.0
+QUALITY_JUMP = 2.0
 
 
 class _Plan:

@@ -245,12 +245,30 @@ def _plane_job(gmsh, job):
             a, b = first + k, first + (k + 1) % n
             lines.append(geo.addLine(a, b))
         loops.append(geo.addCurveLoop(lines))
-        line_groups.append((lines, float(np.median(sizes))))
+        # grading fields per run of lines of about one spacing (a CAD edge, or part of a
+        # graded one): the size grows from each run's own spacing, not from an average
+        run, run_h = [], None
+        for ln, h in zip(lines, sizes):
+            if run and not (0.8 * run_h <= h <= 1.25 * run_h):
+                line_groups.append((run, float(np.median([hh for _, hh in run_sizes]))))
+                run = []
+            if not run:
+                run_h, run_sizes = h, []
+            run.append(ln)
+            run_sizes.append((ln, h))
+        if run:
+            line_groups.append((run, float(np.median([hh for _, hh in run_sizes]))))
     surface = geo.addPlaneSurface(loops)
     geo.synchronize()
     for lines, _ in line_groups:
         for ln in lines:
             gmsh.model.mesh.setTransfiniteCurve(ln, 2)
+    if len(line_groups) > 200:      # (Distance fields cost time each: merge the shortest)
+        h_all = sorted(h for _, h in line_groups)
+        cut = h_all[len(h_all) // 2]
+        fine = [ln for lines, h in line_groups if h <= cut for ln in lines]
+        coarse = [ln for lines, h in line_groups if h > cut for ln in lines]
+        line_groups = [(fine, h_all[0])] + ([(coarse, cut)] if coarse else [])
     _sizes(gmsh, job, line_groups)
     if job.get("quads"):
         gmsh.model.mesh.setRecombine(2, surface)
