@@ -280,3 +280,211 @@ def random_solid(rng, describe=False, attempts=20):
             return (shape, recipe) if describe else shape
         failures.append(f"{build.__name__}: invalid shape")
     raise RuntimeError(f"random_solid: no valid shape in {attempts} draws ({failures[-1]})")
+
+
+# ---------------------------------------------------------------- degenerate geometry
+# Models for the cases that break meshers (issue 11, item 3): poles, seams, apexes,
+# degenerate edges, tiny edges, slivers, loose faces and non-canonical surface types.
+
+def _one_solid(shape):
+    """The solid of a compound that holds exactly one (booleans and chamfers return one)."""
+    return shape.Solids[0] if shape.ShapeType == "Compound" and len(shape.Solids) == 1 else shape
+
+
+def sphere(radius=10.0):
+    """A full sphere: one face with a seam edge and a degenerate edge at each pole (u is
+    free there, every u maps to the pole point)."""
+    _, Part = _fc()
+    return _checked(Part.makeSphere(radius), "sphere")
+
+
+def hemisphere(radius=10.0):
+    """A hemisphere solid: a spherical face with one pole (a degenerate edge), a seam from
+    the pole to the equator, and the equator disc (a plane bounded by the seamed circle)."""
+    V, Part = _fc()
+    return _checked(Part.makeSphere(radius, V(0, 0, 0), V(0, 0, 1), 0, 90), "hemisphere")
+
+
+def bullet(tip="ogive", radius=8.0, length=30.0, nose=14.0):
+    """A revolved projectile whose profile touches its axis at the tip (a degenerate edge
+    and a pole or apex there), body cylinder and base disc.
+
+    tip="ogive": a tangent ogive, an arc of radius (R^2 + L^2) / (2 R) from the tip to the
+    body, tangent to the cylinder: revolving it about an axis the arc's centre is not on
+    sweeps a spindle torus (its centre is on the other side of the axis) meeting the axis
+    at an angle, so the tip is a cone-like point; OpenCASCADE stores it as a
+    SurfaceOfRevolution of the arc, not as a Toroid.
+    tip="sphere": a spherical cap at the tip blending into a cone tangent to it, the cone
+    meeting the body cylinder at a crease (a pole of a sphere on the axis).
+    tip="cone": a plain cone with its apex on the axis (apex, degenerate edge)."""
+    V, Part = _fc()
+    R, L, N = float(radius), float(length), float(nose)
+    tip_z = L + N
+    if tip == "ogive":
+        rho = (R * R + N * N) / (2.0 * R)
+        cx = R - rho                      # arc centre (cx, L): tangent to the body at (R, L)
+        ang = math.atan2(N, R - cx)       # angle of the tip point seen from the centre
+        mid = (cx + rho * math.cos(0.5 * ang), L + rho * math.sin(0.5 * ang))
+        nose_edge = Part.Arc(V(R, 0, L), V(mid[0], 0, mid[1]), V(0, 0, tip_z)).toShape()
+    elif tip == "sphere":
+        half = math.atan2(R, N)                      # cone semi-angle of a plain cone
+        r_cap = 0.3 * R                               # cap tangent to the cone
+        d = r_cap / math.sin(half)                    # tip of the cone to the cap's centre
+        centre = tip_z - d
+        cap_top = centre + r_cap
+        touch = (r_cap * math.cos(half), centre + r_cap * math.sin(half))
+        mid = 0.5 * (0.5 * math.pi + half)           # halfway from the touch to the top
+        m = (r_cap * math.cos(mid), centre + r_cap * math.sin(mid))
+        nose_edge = Part.Wire([
+            Part.makeLine(V(R, 0, L), V(touch[0], 0, touch[1])),
+            Part.Arc(V(touch[0], 0, touch[1]), V(m[0], 0, m[1]), V(0, 0, cap_top)).toShape()])
+        tip_z = cap_top
+    elif tip == "cone":
+        nose_edge = Part.makeLine(V(R, 0, L), V(0, 0, tip_z))
+    else:
+        raise ValueError("bullet: tip must be ogive, sphere or cone, got %r" % (tip,))
+    edges = [Part.makeLine(V(0, 0, 0), V(R, 0, 0)), Part.makeLine(V(R, 0, 0), V(R, 0, L))]
+    edges += nose_edge.Edges
+    edges.append(Part.makeLine(V(0, 0, tip_z), V(0, 0, 0)))
+    profile = Part.Face(Part.Wire(Part.__sortEdges__(edges)))
+    solid = profile.revolve(V(0, 0, 0), V(0, 0, 1), 360)
+    return _checked(Part.Solid(solid.Shells[0]) if solid.ShapeType != "Solid" else solid,
+                    "bullet (%s)" % tip)
+
+
+def bspline_sphere(radius=10.0, shell=True):
+    """A sphere as a single B-spline face (Part.Sphere().toBSpline(), as modellers such as
+    Rhino write spheres): a non-periodic B-spline whose first and last pole rows each
+    collapse onto a pole point, so the surface normal is not defined by its derivatives
+    there; a seam where u = 0 and u = 2 pi meet.  shell=True: the face closed into a
+    solid; False: the bare face."""
+    _, Part = _fc()
+    s = Part.Sphere()
+    s.Radius = radius
+    face = Part.Face(s.toBSpline())
+    if not shell:
+        return _checked(face, "bspline_sphere")
+    solid = Part.Solid(Part.Shell([face]))
+    if solid.Volume < 0:
+        solid.reverse()
+    return _checked(solid, "bspline_sphere")
+
+
+def _profile_curve(points):
+    V, Part = _fc()
+    c = Part.BSplineCurve()
+    c.interpolate([V(*p) for p in points])
+    return c
+
+
+def bspline_revolution(angle=360.0):
+    """A face of Part.SurfaceOfRevolution of an interpolated B-spline profile about z (a
+    vase-like wall between radii 6 and 12 mm, 30 mm high): not a B-spline surface (on
+    FreeCAD's evaluation path), with a seam edge when angle is 360."""
+    V, Part = _fc()
+    curve = _profile_curve([(10, 0, 0), (12, 0, 8), (7, 0, 16), (6, 0, 22), (9, 0, 30)])
+    surf = Part.SurfaceOfRevolution(curve, V(0, 0, 0), V(0, 0, 1))
+    face = surf.toShape(0.0, math.radians(angle), curve.FirstParameter, curve.LastParameter)
+    return _checked(face, "bspline_revolution")
+
+
+def bspline_extrusion(height=20.0):
+    """A face of Part.SurfaceOfExtrusion of an open wavy B-spline curve along a slanted
+    direction (a blade-like ruled wall): not a B-spline surface, curved in one direction
+    only, with its straight rulings along the extrusion."""
+    V, Part = _fc()
+    curve = _profile_curve([(0, 0, 0), (10, 6, 0), (20, -3, 0), (30, 4, 0), (40, 0, 0)])
+    surf = Part.SurfaceOfExtrusion(curve, V(0.2, 0.1, 1))
+    face = surf.toShape(curve.FirstParameter, curve.LastParameter, 0.0, height)
+    return _checked(face, "bspline_extrusion")
+
+
+def bezier_faces(nx=2, ny=2, size=20.0, bump=0.2):
+    """nx x ny bicubic Part.BezierSurface patches as loose faces (a compound, no shell):
+    neighbouring patches share their boundary poles, so their edges coincide and sewing
+    joins them into one open shell; heights of about bump x size."""
+    V, Part = _fc()
+    n = 3
+    X, Y = nx * n + 1, ny * n + 1
+    s, t = np.meshgrid(np.linspace(0, 1, X), np.linspace(0, 1, Y), indexing="ij")
+    z = bump * size * (np.sin(2.2 * s + 0.5) * np.cos(1.7 * t) + 0.3 * s * t)
+    faces = []
+    for i in range(nx):
+        for j in range(ny):
+            poles = [[V(size * (i * n + a) / n, size * (j * n + b) / n, float(z[i * n + a, j * n + b]))
+                      for b in range(n + 1)] for a in range(n + 1)]
+            surf = Part.BezierSurface()
+            surf.increase(n, n)
+            for a in range(n + 1):
+                for b in range(n + 1):
+                    surf.setPole(a + 1, b + 1, poles[a][b])
+            faces.append(Part.Face(surf))
+    return _checked(Part.Compound(faces), "bezier_faces")
+
+
+def tiny_chamfer_box(size=(40.0, 30.0, 20.0), chamfer=0.02):
+    """A box whose three edges at one corner are chamfered by `chamfer` (0.02 mm on a
+    54 mm part, 4e-4 of its diagonal): three chamfer faces 0.02 mm wide and up to 40 mm
+    long (slivers) and, where they meet, a tiny corner triangle whose edges are about
+    0.03 mm, shorter than 1e-3 of the part."""
+    V, Part = _fc()
+    box = Part.makeBox(*size)
+    corner = V(*size)
+    edges = [e for e in box.Edges if min((v.Point - corner).Length for v in e.Vertexes) < 1e-9]
+    return _checked(_one_solid(box.makeChamfer(chamfer, edges)), "tiny_chamfer_box")
+
+
+def sliver_step(size=(40.0, 30.0, 10.0), step=0.05):
+    """Two boxes fused with a step of `step` between their tops (a half-length box 0.05 mm
+    higher): the step face is 0.05 x 30 mm (aspect 600), a thin sliver between two large
+    planes, with two 0.05 mm edges."""
+    V, Part = _fc()
+    lx, ly, lz = size
+    a = Part.makeBox(lx, ly, lz)
+    b = Part.makeBox(0.5 * lx, ly, lz + step)
+    return _checked(_one_solid(a.fuse(b).removeSplitter()), "sliver_step")
+
+
+def loose_faces_sewable(shift=None):
+    """The 5 faces of a chamfered cylinder (models.chamfered_cylinder) as loose copies in a
+    compound, the top disc moved along z by `shift` (default 1e-6 of the diagonal, a tenth
+    of the default sewing tolerance): no shell, no solid, edges that coincide only within
+    tolerance; sewing rebuilds the closed solid."""
+    V, Part = _fc()
+    solid = chamfered_cylinder()
+    d = 1e-6 * solid.BoundBox.DiagonalLength if shift is None else shift
+    faces = [f.copy() for f in solid.Faces]
+    top = max(range(len(faces)), key=lambda k: faces[k].BoundBox.ZMin)
+    faces[top].translate(V(0, 0, d))
+    return _checked(Part.Compound(faces), "loose_faces_sewable")
+
+
+def loose_faces_gap(gap=0.5):
+    """An open box of 5 loose faces (40 x 30 x 20, no top) whose +x wall is moved out by
+    `gap` (0.5 mm, 1e-2 of the diagonal, 1000 times the default sewing tolerance): the
+    other 4 faces sew into an open shell, the moved wall cannot be sewn and stays a
+    loose face with all 4 edges free."""
+    V, Part = _fc()
+    box = Part.makeBox(40.0, 30.0, 20.0)
+    faces = [f.copy() for f in box.Faces if f.BoundBox.ZMin < 20.0 - 1e-9]
+    for f in faces:
+        if f.BoundBox.XMin > 40.0 - 1e-9:
+            f.translate(V(gap, 0, 0))
+    return _checked(Part.Compound(faces), "loose_faces_gap")
+
+
+DEGENERATE = {
+    "sphere": sphere,
+    "hemisphere": hemisphere,
+    "bullet_ogive": lambda: bullet("ogive"),
+    "bullet_sphere": lambda: bullet("sphere"),
+    "bullet_cone": lambda: bullet("cone"),
+    "bspline_sphere": bspline_sphere,
+    "bspline_revolution": bspline_revolution,
+    "bspline_extrusion": bspline_extrusion,
+    "bezier_faces": bezier_faces,
+    "tiny_chamfer_box": tiny_chamfer_box,
+    "sliver_step": sliver_step,
+    "loose_faces_sewable": loose_faces_sewable,
+    "loose_faces_gap": loose_faces_gap,
+}

@@ -1,0 +1,210 @@
+# SPDX-License-Identifier: LGPL-2.1-or-later
+"""Degenerate geometry through the real pipeline (FreeCAD and gmsh, no mocks): poles,
+seams, apexes, B-spline spheres, surfaces of revolution and extrusion, Bezier faces, tiny
+edges, sliver faces, loose faces that sew and loose faces that cannot (NagataWB.models,
+DEGENERATE).  Each result is checked as an independent evaluator would, from the native
+JSON and the input shape (tests/modelcheck.py): faces covered (patch area = CAD face
+area) unless reported failed with a reason, no NaN, watertight between meshed neighbours,
+patch normals agreeing with the stored corner normals, those the CAD face's normals,
+outward on solids, and every face status honest against a finer re-measure."""
+import math
+import os
+import time
+from dataclasses import dataclass, field
+from typing import Callable, Optional
+
+import numpy as np
+import pytest
+
+from fc import FreeCAD, Part  # noqa: F401  (FreeCAD before Part)
+
+import modelcheck
+from NagataWB import models
+from NagataWB.cadinput.cad import default_sew_tolerance
+from NagataWB.pipeline import Options, convert
+
+AREA_RTOL = 1e-3        # patch area against the CAD face's area (Nagata at 0.02 % radial)
+ROUTES = {"grid", "occ", "occ-alt", "plane", "plane-tri"}
+
+
+@dataclass
+class Case:
+    closed: bool                           # every mesh edge shared by two patches
+    solid: Optional[Callable] = None       # the material, for outward normals
+    exit_code: int = 0                     # expected, measured (see CASES)
+    failed: tuple = ()                     # faces expected to be reported failed
+    xfail: Optional[str] = None            # a known bug (/tmp/team/mesher_bugs.md)
+    marks: tuple = field(default_factory=tuple)
+
+
+def _self(name):
+    return lambda: models.DEGENERATE[name]()
+
+
+SLOW_REASON = ("conversion at the defaults takes more than 150 s here (stopped), against "
+               "about 20 s for a small model: %s (/tmp/team/mesher_bugs.md, degenerate-2)")
+# the slowest cases run only with NAGATA_DEGENERATE_SLOW=1 (each takes minutes: verification of
+# faces on FreeCAD's evaluation path); they assert the correct behaviour, xfail until fixed
+OPT_IN = pytest.mark.skipif(not os.environ.get("NAGATA_DEGENERATE_SLOW"),
+                            reason="takes minutes; NAGATA_DEGENERATE_SLOW=1 runs it")
+
+
+def _slow(what):
+    return dict(xfail=SLOW_REASON % what, marks=(pytest.mark.slow, OPT_IN))
+
+
+# Expectations measured (seconds on the shared, loaded 2-core machine, whole test with its
+# checks): sphere 7 s (806 triangles, route occ), hemisphere 6 s, bullet_sphere 12 s,
+# tiny_chamfer_box 7 s, sliver_step 4 s, loose_faces_sewable 17 s, loose_faces_gap 1.4 s,
+# bezier_faces 12 s: all exit 0.  The builder's docstring says what is degenerate in each.
+CASES = {
+    "sphere": Case(closed=True, solid=_self("sphere")),
+    "hemisphere": Case(closed=True, solid=_self("hemisphere")),
+    # measured: exit 1 after 39 s, 5 refinement passes, the cone (face 3) at 3.48 deg
+    # normal / 3.45 % radial on every pass; a cone apex is regular CAD: exit 0 expected
+    "bullet_cone": Case(closed=True, solid=_self("bullet_cone"), marks=(pytest.mark.slow,),
+                        xfail="cone whose apex is on the axis, meshed freely (route occ): "
+                              "3.48 deg normal error that refinement does not reduce "
+                              "(/tmp/team/mesher_bugs.md, degenerate-1)"),
+    "bullet_ogive": Case(closed=True, solid=_self("bullet_ogive"), **_slow(
+        "SurfaceOfRevolution nose; with refine_passes=0 255 s, 250 s of it verifying 3322 "
+        "triangles, and the base plane reported at 180 deg normal error")),
+    "bullet_sphere": Case(closed=True, solid=_self("bullet_sphere")),
+    "bspline_sphere": Case(closed=True, solid=_self("bspline_sphere"), **_slow(
+        "B-spline sphere with two poles, still in pass 4 at 119 s")),
+    "bspline_revolution": Case(closed=False, **_slow(
+        "SurfaceOfRevolution face, 44 s verifying pass 1")),
+    "bspline_extrusion": Case(closed=False, **_slow(
+        "SurfaceOfExtrusion face, about 50 s verifying each pass")),
+    "bezier_faces": Case(closed=False),
+    "tiny_chamfer_box": Case(closed=True, solid=_self("tiny_chamfer_box")),
+    "sliver_step": Case(closed=True, solid=_self("sliver_step")),
+    # sewing rebuilds the chamfered cylinder (the top moved by 1e-6 of its size)
+    "loose_faces_sewable": Case(closed=True, solid=models.chamfered_cylinder),
+    "loose_faces_gap": Case(closed=False),
+}
+# converted once more with --elements quad: the faces where quads meet a pole or apex
+QUAD_CASES = {
+    "sphere": dict(xfail="--elements quad on a full sphere: the seam edge gets 238 elements "
+                         "(0.13 mm, 806 triangles at auto), gmsh still meshing the face after "
+                         "3 min (/tmp/team/mesher_bugs.md, degenerate-3)",
+                   marks=(pytest.mark.slow, OPT_IN)),
+    "hemisphere": {},      # measured: passes (the pole of the grid route, quads and triangles)
+    "bullet_sphere": dict(xfail="--elements quad: the spherical tip's edge gets 896 elements "
+                                "(0.07 mm), gmsh still meshing after 2 min "
+                                "(/tmp/team/mesher_bugs.md, degenerate-3)",
+                          marks=(pytest.mark.slow, OPT_IN)),
+}
+
+
+def _check(name, case, elements="auto"):
+    shape = models.DEGENERATE[name]()
+    options = Options(elements=elements)
+    t0 = time.perf_counter()
+    result = convert(shape, options)
+    seconds = time.perf_counter() - t0
+    report = result.report
+    totals = report["totals"]
+    size = shape.BoundBox.DiagonalLength
+
+    # exit code and the faces named failed, each with a reason
+    records = {f["index"]: f for f in report["faces"]}
+    assert sorted(records) == list(range(1, len(shape.Faces) + 1))
+    failed = sorted(i for i, f in records.items() if f["status"] != "ok")
+    assert failed == sorted(totals["failed_faces"]) == sorted(case.failed), (failed, records)
+    assert result.exit_code == case.exit_code == (1 if failed else 0)
+    tolerance = options.tolerance_dict()
+    for i in failed:
+        f = records[i]
+        missed = any(f["measured"].get("max_" + k) is not None and f["measured"]["max_" + k] > t
+                     for k, t in tolerance.items() if t is not None)
+        assert f.get("reason") or missed, ("face %d failed without a reason" % i, f)
+
+    model = modelcheck.native_model(result)
+
+    # every face covered by its patches (their area is the CAD face's) unless not meshed
+    for i, f in records.items():
+        area = modelcheck.patch_area(model, i)
+        if f.get("reason", "").startswith("not meshed"):
+            assert area == 0.0 and f["route"] is None
+            continue
+        cad = shape.Faces[i - 1].Area
+        assert abs(area - cad) <= AREA_RTOL * cad, (i, f["type"], area, cad)
+        # the report says how the face was meshed, and counts what was written
+        assert f["route"] in ROUTES, f["route"]
+        assert isinstance(f["route_attempts"], list) and f["counts_fixed_by"]
+        in_model = {k: int((model.blocks[k]["face"] == i).sum()) for k in model.KINDS}
+        assert (f["quads"], f["triangles"]) == (in_model["quad"], in_model["tri"]), (i, f)
+        if elements == "quad":
+            assert f["quads"] > 0, (i, f)
+
+    # watertight: one curve per shared edge; closed shells have no open mesh edge, open
+    # ones only on CAD edges no other face comes within the sewing tolerance of
+    once = modelcheck.check_watertight(model, size, case.closed and not failed)
+    if once:
+        modelcheck.check_free_edges(model, shape, once, default_sew_tolerance(shape))
+
+    # normals: patch normal vs stored corner normal, stored normal vs the CAD face's,
+    # outward on solids
+    modelcheck.check_corner_normals(model)
+    flipped = {f["index"] for f in model.faces if f["flipped"]}
+    modelcheck.check_node_normals(model, shape, flipped)
+    if case.solid is not None:
+        modelcheck.check_outward(model, case.solid(), np.random.default_rng(0))
+
+    # the report is honest: statuses agree with a finer re-measure
+    modelcheck.check_honest(model, shape, tolerance, flipped)
+    return result, seconds
+
+
+def _params(cases):
+    out = []
+    for name, case in cases.items():
+        xfail = case.xfail if isinstance(case, Case) else case.get("xfail")
+        marks = list(case.marks if isinstance(case, Case) else case.get("marks", ()))
+        if xfail:
+            marks.append(pytest.mark.xfail(strict=True, reason=xfail))
+        out.append(pytest.param(name, marks=marks, id=name))
+    return out
+
+
+@pytest.mark.parametrize("name", _params(CASES))
+def test_degenerate_model(name):
+    _check(name, CASES[name])
+
+
+@pytest.mark.parametrize("name", _params(QUAD_CASES))
+def test_degenerate_model_quads(name):
+    _check(name, CASES[name], elements="quad")
+
+
+def test_models_are_what_their_docstrings_say():
+    """The degenerate features are really there (not smoothed away by OpenCASCADE)."""
+    def kinds(s):
+        return sorted(type(f.Surface).__name__ for f in s.Faces)
+
+    def degenerated(s):
+        return sum(1 for e in s.Edges if e.Degenerated)
+
+    s = models.sphere()
+    assert kinds(s) == ["Sphere"] and degenerated(s) == 2 and s.Solids
+    assert kinds(models.hemisphere()) == ["Plane", "Sphere"] and degenerated(models.hemisphere()) == 1
+    for tip, k in (("ogive", "SurfaceOfRevolution"), ("sphere", "Sphere"), ("cone", "Cone")):
+        b = models.bullet(tip)
+        assert k in kinds(b) and degenerated(b) == 1 and b.isClosed()
+    b = models.bspline_sphere()
+    assert kinds(b) == ["BSplineSurface"] and degenerated(b) == 2 and b.Volume > 0
+    assert kinds(models.bspline_revolution()) == ["SurfaceOfRevolution"]
+    assert kinds(models.bspline_extrusion()) == ["SurfaceOfExtrusion"]
+    z = models.bezier_faces()
+    assert kinds(z) == ["BezierSurface"] * 4 and not z.Shells
+    for name in ("tiny_chamfer_box", "sliver_step"):
+        s = models.DEGENERATE[name]()
+        assert s.ShapeType == "Solid" and min(e.Length for e in s.Edges) < 1e-3 * s.BoundBox.DiagonalLength
+    sliver = min(models.sliver_step().Faces, key=lambda f: f.Area)
+    assert sliver.Area == pytest.approx(0.05 * 30.0)
+    for name in ("loose_faces_sewable", "loose_faces_gap"):
+        s = models.DEGENERATE[name]()
+        assert s.ShapeType == "Compound" and not s.Shells and len(s.Faces) == 5
+    assert math.isclose(sum(f.Area for f in models.loose_faces_sewable().Faces),
+                        models.chamfered_cylinder().Area, rel_tol=1e-9)
