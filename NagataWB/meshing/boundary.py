@@ -132,7 +132,25 @@ def face_loops(face, index_of, edge_ids, edge_params):
             sides.append(Side(ei, ids.copy(), uv, bool(e.Degenerated)))
         _close(sides, face)
         loops.append(Loop(sides))
+    _same_period(loops, face)
     return loops
+
+
+def _same_period(loops, face):
+    """Inner wires' p-curves of a periodic surface may lie a period away from the outer
+    wire's: shift each so that it starts within the outer wire's range."""
+    s = face.Surface
+    outer = loops[0].uv()
+    for axis, periodic in ((0, s.isUPeriodic()), (1, s.isVPeriodic())):
+        if not periodic:
+            continue
+        period = s.UPeriod() if axis == 0 else s.VPeriod()
+        lo = outer[:, axis].min()
+        for lp in loops[1:]:
+            shift = period * np.floor((lp.uv()[:, axis].mean() - lo) / period)
+            if shift:
+                for side in lp.sides:
+                    side.uv[:, axis] -= shift
 
 
 def _close(sides, face):

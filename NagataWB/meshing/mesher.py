@@ -399,6 +399,7 @@ IN_PROCESS = ("grid", "occ-tri")      # routes that need no gmsh
 # gmsh's other 2D algorithms, tried in turn on the occ-alt route: Delaunay, MeshAdapt
 ALT_ALGORITHMS = (5, 1)
 FACE_TIMEOUT = 120.0     # seconds one face may take in gmsh before it counts as hung
+SLIVER_DEG = 2.0         # a curved face's triangles below this send it to the next route
 
 
 def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>", algorithm=6,
@@ -442,6 +443,11 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     for f in topo:
         fi = f["index"]
         chain = ROUTES_STRUCTURED if f["structured"] else ROUTES_FREE
+        graded = bool(edge_profiles) and any(index_of(e) in edge_profiles for e in shape.Faces[fi - 1].Edges)
+        if graded and not f["structured"]:
+            # gmsh's own transfinite edges are uniform: it would not follow graded boundary
+            # nodes, and moving its nodes onto them makes slivers
+            chain = ("plane", "plane-tri", "occ", "occ-alt", "occ-tri")
         if face_plans.get(fi, {}).get("grading"):
             # a graded plane: its parameter plane is the plane itself, and gmsh's own
             # transfinite edges would not follow graded boundary nodes
@@ -452,6 +458,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             routes[fi] = [r for r in routes[fi] if r != "plane-tri"]    # plane is triangles already
     attempts = {fi: [] for fi in routes}
     done = {}
+    candidates = {}      # face -> (smallest angle, FaceMesh) of a route that made slivers
     for f in topo:
         fi = f["index"]
         if fi in loop_error:
@@ -509,10 +516,12 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                 if ok:
                     try:
                         if route.startswith("plane"):
-                            done[fi] = build.from_plane(fi, data, loops[fi], job, face_plans.get(fi, {}))
+                            fm = build.from_plane(fi, data, loops[fi], job, face_plans.get(fi, {}))
                         else:
-                            done[fi] = build.from_occ(fi, data, edge_ids, face_plans.get(fi, {}))
-                        done[fi].route = route if route != "occ-alt" else "occ-alt%d" % job["algorithm"]
+                            fm = build.from_occ(fi, data, edge_ids, face_plans.get(fi, {}))
+                        fm.route = route if route != "occ-alt" else "occ-alt%d" % job["algorithm"]
+                        build.check_slivers(fi, fm, candidates)
+                        done[fi] = fm
                         continue
                     except MeshError as exc:
                         data = str(exc)
@@ -525,6 +534,9 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
         if runner is not None:
             runner.close()
 
+    for fi, (_, fm) in candidates.items():
+        if fi not in done:        # every route made slivers: the least bad one
+            done[fi] = fm
     failed = {fi: "; ".join("%s: %s" % a for a in attempts[fi]) or "no route"
               for fi in routes if fi not in done}
     for fi, fm in done.items():
@@ -880,6 +892,7 @@ class _FaceBuilder:
             raise MeshError("mesher: face %d: the plane mesh lost boundary points" % fi)
         inner_uv = uv[nb:]
         xyz = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in inner_uv]).reshape(-1, 3)
+        _check_stretch(fi, np.concatenate([self.node_xyz(bids), xyz]), xy, data["tri"], data["quad"])
         gid = np.concatenate([bids, self._new_nodes(xyz)])
         tri, quad = gid[data["tri"]], gid[data["quad"]]
         tri_uv, quad_uv = uv[data["tri"]], uv[data["quad"]]
@@ -940,6 +953,24 @@ class _FaceBuilder:
         node_uv = dict(zip(pts_ids.tolist(), uv))
         return self._finish(fi, tri, quad, tri_uv, quad_uv, node_uv, structured=False,
                             quads=bool(fp.get("quads", False)), strict=False)
+
+    def check_slivers(self, fi, fm, candidates):
+        """A curved face's triangles below SLIVER_DEG have an uncontrolled normal error
+        (the Nagata patch of a sliver bulges): try the next route, keeping this mesh in
+        case no route does better.  Planes are exact with any element."""
+        if type(self.shape.Faces[fi - 1].Surface).__name__ == "Plane":
+            return
+        pts = self.node_xyz(slice(None))
+        tri = np.concatenate([fm.tri, fm.quad[fm.quad[:, 0] == fm.quad[:, 3]][:, :3]]) \
+            if len(fm.quad) else fm.tri
+        if not len(tri):
+            return
+        worst = float(boundary.min_angle_deg(pts, tri).min())
+        if worst >= SLIVER_DEG:
+            return
+        if fi not in candidates or candidates[fi][0] < worst:
+            candidates[fi] = (worst, fm)
+        raise MeshError("mesher: face %d: a sliver triangle (%.3g deg)" % (fi, worst))
 
     def _vertex_id(self, point):
         p = np.array(tuple(point))
@@ -1031,6 +1062,35 @@ class _FaceBuilder:
         used_counts = {ei: len(v) - 1 for ei, v in edges.items() if ei not in degenerate}
         return MeshResult(input_name=self.name, nodes=nodes_all[used], faces=done, edges=edges,
                           edge_counts=used_counts, degenerate_edges=degenerate, failed=failed)
+
+
+def _check_stretch(fi, xyz, xy, tri, quad, most=10.0):
+    """A mesh made in the scaled parameter plane keeps its elements' size when mapped to
+    the face (the scales are the face's mean metric): an element whose area grows or
+    shrinks by more than `most` (beyond the metric's own spread) was laid across a
+    period or a pole: the route is not taken."""
+    def areas(pts, conn):
+        if pts.shape[1] == 2:
+            pts = np.column_stack([pts, np.zeros(len(pts))])
+        p = pts[conn]
+        if conn.shape[1] == 3:
+            return 0.5 * np.linalg.norm(np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]), axis=1)
+        return 0.5 * np.linalg.norm(np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1]), axis=1)
+    ratios = []
+    for conn in (np.asarray(tri).reshape(-1, 3), np.asarray(quad).reshape(-1, 4)):
+        if len(conn):
+            a3, a2 = areas(xyz, conn), areas(xy, conn)
+            ok = a2 > 0
+            ratios.append(a3[ok] / a2[ok])
+    ratios = np.concatenate(ratios) if ratios else np.zeros(0)
+    ratios = ratios[ratios > 0]
+    if len(ratios) < 2:
+        return
+    typical = float(np.median(ratios))
+    worst = float(np.max(np.maximum(ratios / typical, typical / ratios)))
+    if worst > most * most:
+        raise MeshError("mesher: face %d: an element of the parameter-plane mesh is %.3g times "
+                        "its size on the face (laid across a period or a pole)" % (fi, worst))
 
 
 def _inside(points, loop_xy, segments):
