@@ -255,8 +255,10 @@ class _Plan:
         self.sharp_requests = self._sharp_edge_requests()
         from NagataWB.meshing import mesher
         self.cusps = {}          # face -> corner points where its boundary edges are tangent
-        for fi, _, _, point in mesher.cusp_corners(shape):
+        self.cusp_edges = set()  # edges meeting another tangentially at a face's corner
+        for fi, a, b, point in mesher.cusp_corners(shape):
             self.cusps.setdefault(fi, []).append(point)
+            self.cusp_edges.update((a, b))
         self.topology = mesher.topology_base(shape)     # what planning needs of the shape, once
         self.unstructured = {f["index"] for f in self.topology if not f["structurable"]}
         self.fallbacks = set()   # structured faces re-meshed unstructured after folding
@@ -418,6 +420,10 @@ class _Plan:
         """Structured faces whose paired counts come from far along a chain of grids (a
         tiny edge, a fine neighbour), not from what the face or its edges need, are meshed
         freely instead: the chain stops there."""
+        # what the edges need without any pairing (the mesher's own floors at cusps,
+        # poles and closed edges included)
+        free = {fi: dict(p, structured=False) for fi, p in face_plans.items()}
+        _, needs = self._planned(free, requests)
         for _ in range(8):
             topo, counts = self._planned(face_plans, requests)
             broken = []
@@ -427,7 +433,7 @@ class _Plan:
                 e = f["edges"]
                 pairs = [(e[0], e[2]), (e[1], e[3])] if len(e) == 4 else [(a, b) for a in e for b in e if a < b]
                 for a, b in pairs:
-                    need = max(requests.get(a, 1), requests.get(b, 1))
+                    need = max(needs.get(a, 1), needs.get(b, 1))
                     if counts.get(a, 1) > max(CHAIN_RATIO * need, need + CHAIN_SLACK) or \
                             counts.get(b, 1) > max(CHAIN_RATIO * need, need + CHAIN_SLACK):
                         broken.append(f["index"])
@@ -476,6 +482,14 @@ class _Plan:
                 s = np.linspace(0.0, e.Length, len(samples))
                 density = 1.0 / np.minimum(h, e.Length)
                 n = int(math.ceil(np.trapz(density, s) - 1e-9))
+                if ei in self.cusp_edges:
+                    # a cusp needs equal spacings on its two edges (mesher.cusp_pairs):
+                    # uniform nodes there, as fine as the finest graded spacing
+                    n = max(n, int(math.ceil(e.Length / float(h.min()) - 1e-9)))
+                    if n > requests.get(ei, 1):
+                        requests[ei] = n
+                        self.quality_raised[ei] = n
+                    continue
                 if n > requests.get(ei, 1):
                     requests[ei] = n
                     self.quality_raised[ei] = n

@@ -439,12 +439,14 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
         except Exception as exc:              # OCC refusing a p-curve
             loop_error[fi] = "OCC: %s" % (str(exc).strip() or type(exc).__name__)
 
+    # faces with cusp corners: a sliver in the corner is the geometry's, not a route's
+    cusp_faces = {fi for fi, _, _, _ in cusp_corners(shape)}
     routes = {}
     for f in topo:
         fi = f["index"]
         chain = ROUTES_STRUCTURED if f["structured"] else ROUTES_FREE
         graded = bool(edge_profiles) and any(index_of(e) in edge_profiles for e in shape.Faces[fi - 1].Edges)
-        if graded and not f["structured"]:
+        if graded and not f["structured"] and fi not in cusp_faces:
             # gmsh's own transfinite edges are uniform: it would not follow graded boundary
             # nodes, and moving its nodes onto them makes slivers
             chain = ("plane", "plane-tri", "occ", "occ-alt", "occ-tri")
@@ -520,7 +522,8 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                         else:
                             fm = build.from_occ(fi, data, edge_ids, face_plans.get(fi, {}))
                         fm.route = route if route != "occ-alt" else "occ-alt%d" % job["algorithm"]
-                        build.check_slivers(fi, fm, candidates)
+                        if fi not in cusp_faces:
+                            build.check_slivers(fi, fm, candidates)
                         done[fi] = fm
                         continue
                     except MeshError as exc:
