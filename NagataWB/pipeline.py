@@ -295,7 +295,15 @@ class _Plan:
         out = {}
         for ei, faces in self.edge_faces.items():
             pts = self.edge_samples.get(ei)
-            if pts is None or len(faces) < 2:
+            if pts is None:
+                continue
+            if len(faces) == 1:
+                # a free edge is the outline of the surface: on a plane nothing else sizes
+                # it, and a chord would cut the face short (its own radius sets the radial
+                # error there)
+                out[ei] = sizing.sharp_edge_request(self.shape.Edges[ei - 1], pts,
+                                                    [self.infos[faces[0] - 1]], self.options,
+                                                    outline=True)
                 continue
             normals = [sizing.face_normals_at(self.shape.Faces[f - 1], self.infos[f - 1], pts) for f in faces]
             worst = max(float(angle_deg(a, b).max()) for i, a in enumerate(normals) for b in normals[i + 1:])
@@ -667,6 +675,15 @@ class _Plan:
         for ei, faces in self.edge_faces.items():
             ids = mesh.edges.get(ei)
             faces = [f for f in faces if f in mesh.faces]      # (not a face left out)
+            if ids is not None and len(ids) >= 2 and len(self.edge_faces[ei]) == 1 and faces:
+                edge = self.shape.Edges[ei - 1]
+                if type(edge.Curve).__name__ != "Line":
+                    # a free curved edge is the surface's outline: its curve follows the
+                    # edge's tangents (on a plane the normals alone would make chords)
+                    tangents = _edge_tangents(edge, asm.nodes[np.asarray(ids)])
+                    for k in range(len(ids) - 1):
+                        asm.set_sharp_edge(ids[k], ids[k + 1], tangents[k], tangents[k + 1])
+                continue
             if ids is None or len(ids) < 2 or len(faces) < 2:
                 continue
             worst = 0.0

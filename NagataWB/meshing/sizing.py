@@ -156,7 +156,7 @@ def face_normals_at(face, info, points):
     return out
 
 
-def sharp_edge_request(edge, points, infos, options):
+def sharp_edge_request(edge, points, infos, options, outline=False):
     """Elements a sharp CAD edge needs for its own curve.
 
     Along a sharp edge both faces share the tangent-based curve of the edge (planar for
@@ -177,6 +177,14 @@ def sharp_edge_request(edge, points, infos, options):
                 r = float(np.min(info.surface.char_radius(points)))
                 if math.isfinite(r) and r > 0:
                     allowed.append(options.radial_percent / 100.0 * r)
+    if outline and options.radial_percent is not None:
+        # a free edge: the outline's own radius of curvature is the radius there
+        if curve == "Circle":
+            allowed.append(options.radial_percent / 100.0 * edge.Curve.Radius)
+        else:
+            kappa = _largest_curvature(edge)
+            if kappa > 0:
+                allowed.append(options.radial_percent / 100.0 / kappa)
     distance = min(allowed) if allowed else None
     if distance is None and options.normal_deg is None:
         return 1
@@ -184,13 +192,7 @@ def sharp_edge_request(edge, points, infos, options):
         radius = edge.Curve.Radius
         return rules.arc_elements(radius, edge.Length / radius, distance=distance,
                                   normal_deg=options.normal_deg)
-    kappa = 0.0
-    t0, t1 = edge.FirstParameter, edge.LastParameter
-    for k in range(EDGE_SAMPLES):
-        try:
-            kappa = max(kappa, abs(edge.curvatureAt(t0 + (t1 - t0) * k / (EDGE_SAMPLES - 1))))
-        except Exception:  # OCC raises where the curvature is undefined (a cusp)
-            continue
+    kappa = _largest_curvature(edge)
     if kappa <= 0:
         return 1
     n, _ = rules.curvature_elements(kappa, edge.Length,
@@ -428,3 +430,15 @@ def refine_size_map(size_map, patch_centres, patch_ratio, order=3.0, max_factor=
     out = merged.copy()
     np.minimum.at(out[:, 3], rows[close], target[cols[close]])
     return out
+
+
+def _largest_curvature(edge):
+    """Largest curvature of an edge over EDGE_SAMPLES points (0 where undefined)."""
+    kappa = 0.0
+    t0, t1 = edge.FirstParameter, edge.LastParameter
+    for k in range(EDGE_SAMPLES):
+        try:
+            kappa = max(kappa, abs(edge.curvatureAt(t0 + (t1 - t0) * k / (EDGE_SAMPLES - 1))))
+        except Exception:  # OCC raises where the curvature is undefined (a cusp)
+            continue
+    return kappa
