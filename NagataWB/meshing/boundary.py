@@ -177,16 +177,22 @@ def _close(sides, face):
 
 
 def metric_scales(face, uv):
-    """(su, sv): mean lengths per unit u and v over the given parameter points, so that
-    (su u, sv v) is a plane where the face's elements keep roughly their shape."""
+    """(su, sv): median lengths per unit u and v over the given parameter points, so that
+    (su u, sv v) is a plane where the face's elements keep roughly their shape (central
+    differences of the surface: FreeCAD 0.20's surfaces have no getD1)."""
+    s = face.Surface
+    u0, u1, v0, v1 = face.ParameterRange
+    hu = 1e-6 * max(abs(u1 - u0), 1e-12)
+    hv = 1e-6 * max(abs(v1 - v0), 1e-12)
     du, dv = [], []
     for u, v in uv[:: max(1, len(uv) // 24)]:
         try:
-            d = face.Surface.getD1(float(u), float(v))
-            du.append(d[1].Length)
-            dv.append(d[2].Length)
+            pu = np.array(tuple(s.value(float(u) + hu, float(v)))) - np.array(tuple(s.value(float(u) - hu, float(v))))
+            pv = np.array(tuple(s.value(float(u), float(v) + hv))) - np.array(tuple(s.value(float(u), float(v) - hv)))
         except Exception:
             continue
+        du.append(np.linalg.norm(pu) / (2 * hu))
+        dv.append(np.linalg.norm(pv) / (2 * hv))
     su = float(np.median(du)) if du else 1.0
     sv = float(np.median(dv)) if dv else 1.0
     # a pole or apex has zero length per unit there: keep the plane from collapsing
@@ -276,6 +282,101 @@ def tidy_collapsed(quad, corner_uv):
 def _unit(v):
     n = np.linalg.norm(v, axis=-1, keepdims=True)
     return v / np.where(n > 0, n, 1.0)
+
+
+def fix_ears(tri, tri_uv, quad, quad_uv, runs):
+    """Elements that hold two consecutive boundary segments of one smooth CAD edge (an
+    "ear" at the node between them) have parallel sides there once both follow the edge's
+    tangent: the patch has no normal at that corner.  A quad ear is split from that node,
+    a triangle ear swaps its inner edge with the triangle across it.  runs: node-id arrays
+    of the face's smooth curved CAD edges, in order.  Returns the four arrays."""
+    nxt = {}
+    for ids in runs:
+        for a, b in zip(ids[:-1].tolist(), ids[1:].tolist()):
+            if a != b:
+                nxt.setdefault(a, set()).add(b)
+                nxt.setdefault(b, set()).add(a)
+    if not nxt:
+        return tri, tri_uv, quad, quad_uv
+
+    def ear_corner(el):
+        n = len(el)
+        for k in range(n):
+            x, before, after = el[k], el[k - 1], el[(k + 1) % n]
+            near = nxt.get(x)
+            if near and before in near and after in near and before != after:
+                return k
+        return None
+    tri, tri_uv = [list(map(tuple, tri.tolist())), list(tri_uv)]
+    new_tri, new_tri_uv, keep_q = [], [], []
+    for q, quv in zip(quad.tolist(), quad_uv):
+        k = ear_corner(q) if len(set(q)) == 4 else None
+        if k is None:
+            keep_q.append(True)
+            continue
+        keep_q.append(False)
+        order = [(k + j) % 4 for j in range(4)]
+        new_tri += [(q[order[0]], q[order[1]], q[order[2]]), (q[order[0]], q[order[2]], q[order[3]])]
+        new_tri_uv += [quv[[order[0], order[1], order[2]]], quv[[order[0], order[2], order[3]]]]
+    tri += new_tri
+    tri_uv += new_tri_uv
+    keep_q = np.array(keep_q, bool)
+    # triangle ears: flip the edge opposite the ear node with the triangle across it
+    for _ in range(2):
+        by_edge = {}
+        for t, el in enumerate(tri):
+            for j in range(3):
+                by_edge.setdefault(frozenset((el[j], el[(j + 1) % 3])), []).append(t)
+        changed = False
+        for t in range(len(tri)):
+            el = tri[t]
+            k = ear_corner(el)
+            if k is None:
+                continue
+            x, a, b = el[k], el[(k + 1) % 3], el[(k + 2) % 3]
+            other = [o for o in by_edge.get(frozenset((a, b)), ()) if o != t]
+            if len(other) != 1:
+                continue
+            o = other[0]
+            y = [v for v in tri[o] if v not in (a, b)][0]
+            uv_of = {v: w for v, w in zip(el, tri_uv[t])}
+            uv_of.update({v: w for v, w in zip(tri[o], tri_uv[o])})
+            tri[t], tri[o] = (x, a, y), (x, y, b)
+            tri_uv[t] = np.array([uv_of[x], uv_of[a], uv_of[y]])
+            tri_uv[o] = np.array([uv_of[x], uv_of[y], uv_of[b]])
+            changed = True
+            break
+        if not changed:
+            break
+    tri = np.array(tri, np.int64).reshape(-1, 3)
+    tri_uv = np.array(tri_uv, float).reshape(-1, 3, 2)
+    return tri, tri_uv, quad[keep_q], quad_uv[keep_q]
+
+
+def reflex_quads(points, quad, flat_deg=175.0):
+    """(bad, corner): quads with a reflex corner or one flatter than flat_deg (their
+    bilinear map folds or nearly does), and that corner; collapsed quads [P, B, C, P]
+    are never bad."""
+    if len(quad) == 0:
+        return np.zeros(0, bool), np.zeros(0, np.int64)
+    p = points[quad]
+    normal = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+    normal = _unit(normal)
+    worst = np.full(len(quad), np.inf)
+    corner = np.zeros(len(quad), np.int64)
+    limit = math.sin(math.radians(180.0 - flat_deg))
+    for k in range(4):
+        a = _unit(p[:, (k + 1) % 4] - p[:, k])
+        b = _unit(p[:, (k + 3) % 4] - p[:, k])
+        turn = np.einsum("ij,ij->i", np.cross(a, b), normal)     # sin of the corner angle
+        flat = np.einsum("ij,ij->i", a, b) < 0                   # the angle is over 90
+        score = np.where(flat, turn, np.inf)
+        better = score < worst
+        worst = np.where(better, score, worst)
+        corner = np.where(better, k, corner)
+    collapsed = (quad[:, 0] == quad[:, 3]) | (quad[:, 0] == quad[:, 1]) | \
+        (quad[:, 1] == quad[:, 2]) | (quad[:, 2] == quad[:, 3])
+    return (worst < limit) & ~collapsed, corner
 
 
 def min_angle_deg(points, tri):

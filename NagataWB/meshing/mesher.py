@@ -430,6 +430,10 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     index_of = edge_index(shape)
     nodes, edge_ids, edge_params = boundary.discretise_edges(shape, counts, index_of, edge_profiles)
     build = _FaceBuilder(shape, nodes, name, set(edge_profiles or ()))
+    for fi, face in enumerate(shape.Faces, start=1):
+        # the face's curved CAD edges, along which an element must not hold two segments
+        build.smooth_runs[fi] = [edge_ids[index_of(e)] for e in face.Edges
+                                 if not e.Degenerated and type(e.Curve).__name__ != "Line"]
     loops, loop_error = {}, {}
     for fi, face in enumerate(shape.Faces, start=1):
         try:
@@ -716,6 +720,7 @@ class _FaceBuilder:
         self.shape, self.name = shape, name
         self.graded = set(graded)     # edges with graded nodes (gmsh's are uniform there)
         self.seconds = {}             # face -> seconds of the in-process grid route
+        self.smooth_runs = {}         # face -> node ids of its curved CAD edges
         self.points = [np.asarray(edge_nodes, float).reshape(-1, 3)]
         self.count = len(self.points[0])
         self.scale = max(shape.BoundBox.DiagonalLength, 1e-12)
@@ -1016,6 +1021,21 @@ class _FaceBuilder:
         quad, quad_uv, fq = _orient(quad, quad_uv, allp, face)
         # (a flipped [P, B, C, P] is [P, P, C, B]: back to the form the patches expect)
         quad, quad_uv, _ = boundary.tidy_collapsed(quad, quad_uv)
+        if not structured and self.smooth_runs.get(fi):
+            tri, tri_uv, quad, quad_uv = boundary.fix_ears(tri, tri_uv, quad, quad_uv, self.smooth_runs[fi])
+            tri, tri_uv, _ = _orient(tri, tri_uv, allp, face)
+        # a free mesh's non-convex (or flat-cornered) quad folds inside its patch: two
+        # triangles (a grid's flat quads at a cusp are the geometry's and converge)
+        bad, corner = boundary.reflex_quads(allp, quad)
+        if bad.any() and not structured:
+            k = corner[bad]
+            q, quv = quad[bad], quad_uv[bad]
+            rows = np.arange(len(q))[:, None]
+            first = (k[:, None] + np.array([0, 1, 2])[None]) % 4
+            second = (k[:, None] + np.array([0, 2, 3])[None]) % 4
+            tri = np.concatenate([tri, q[rows, first], q[rows, second]])
+            tri_uv = np.concatenate([tri_uv, quv[rows, first], quv[rows, second]])
+            quad, quad_uv = quad[~bad], quad_uv[~bad]
         total = len(tri) + len(quad)
         if strict and 0 < ft + fq < total:
             raise MeshError("mesher: face %d: the mesh is folded (%d of %d elements turn the other "
