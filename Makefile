@@ -19,4 +19,5 @@ bench: deps
 	$(PY) bench/compare.py --out bench
 	$(PY) bench/scaling.py --out bench
 	$(PY) bench/seed_reproduction.py --out bench
+	$(PY) bench/indentation.py --out bench
 	$(PY) bench/results.py --out bench
