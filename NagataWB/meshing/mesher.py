@@ -398,7 +398,7 @@ ROUTES_FREE = ("occ", "occ-alt", "plane", "plane-tri", "occ-tri")
 IN_PROCESS = ("grid", "occ-tri")      # routes that need no gmsh
 # gmsh's other 2D algorithms, tried in turn on the occ-alt route: Delaunay, MeshAdapt
 ALT_ALGORITHMS = (5, 1)
-FACE_TIMEOUT = 120.0     # seconds one face may take in gmsh before it counts as hung
+FACE_TIMEOUT = 30.0      # seconds one face may take in gmsh before it counts as hung
 SLIVER_DEG = 2.0         # a curved face's triangles below this send it to the next route
 
 
@@ -533,6 +533,11 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                     except MeshError as exc:
                         data = str(exc)
                 attempts[fi].append((route if route != "occ-alt" else "occ-alt%d" % job["algorithm"], data))
+                if isinstance(data, str) and "took more than" in data:
+                    # gmsh that hangs on a face hangs on its other algorithms too: the
+                    # route without gmsh next, not minutes more of the same
+                    routes[fi] = [r for r in routes[fi] if r in IN_PROCESS]
+                    continue
                 if route == "occ-alt" and alt_tried[fi] + 1 < len(ALT_ALGORITHMS):
                     alt_tried[fi] += 1
                 else:
