@@ -172,6 +172,8 @@ def check_node_normals(model, shape, flipped, samples=40, limit_deg=1e-3):
             for p in pick:
                 k = int(p) % b["conn"].shape[1]
                 node = b["conn"][p, k]
+                if kind == "quad" and b["conn"][p, 0] == b["conn"][p, 3] and k in (0, 3):
+                    continue           # the collapsed corner of [P, B, C, P]: each ruling's own normal
                 u, v = face.Surface.parameter(FreeCAD.Vector(*model.nodes[node]))
                 try:
                     nn = face.normalAt(u, v)

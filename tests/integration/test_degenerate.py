@@ -60,12 +60,9 @@ def _slow(what):
 CASES = {
     "sphere": Case(closed=True, solid=_self("sphere")),
     "hemisphere": Case(closed=True, solid=_self("hemisphere")),
-    # measured: exit 1 after 39 s, 5 refinement passes, the cone (face 3) at 3.48 deg
-    # normal / 3.45 % radial on every pass; a cone apex is regular CAD: exit 0 expected
-    "bullet_cone": Case(closed=True, solid=_self("bullet_cone"), marks=(pytest.mark.slow,),
-                        xfail="cone whose apex is on the axis, meshed freely (route occ): "
-                              "3.48 deg normal error that refinement does not reduce "
-                              "(/tmp/team/mesher_bugs.md, degenerate-1)"),
+    # the cone's apex on the axis: a grid with collapsed quads at the apex; the base disc
+    # had a patch without normal at its circular outline (an ear), repaired in the mesher
+    "bullet_cone": Case(closed=True, solid=_self("bullet_cone"), marks=(pytest.mark.slow,)),
     "bullet_ogive": Case(closed=True, solid=_self("bullet_ogive"), **_slow(
         "SurfaceOfRevolution nose; with refine_passes=0 255 s, 250 s of it verifying 3322 "
         "triangles, and the base plane reported at 180 deg normal error")),
