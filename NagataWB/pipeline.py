@@ -166,9 +166,11 @@ def convert(source, options=None, name=None):
               "max_gap": gap, "boundary_edges": boundary, "nonmanifold_edges": nonmanifold,
               "orientation_errors": bad_orient, "max_patch_normal_vs_corner_deg": worst_orient,
               "refine_passes": plan.passes, "preparation": prep,
-              "slowest_faces": _slowest(faces),
               "status": "ok" if not failed else "failed"}
-    rep = report_mod.build(name, options, faces, totals, timer.timings)
+    # seconds per face go with the stage times (they vary by run; nothing else does)
+    face_seconds = {f["index"]: f.pop("seconds") for f in faces}
+    rep = report_mod.build(name, options, faces, totals, timer.timings,
+                           slowest_faces=_slowest(faces, face_seconds), face_seconds=face_seconds)
     _progress(options, "%s: done" % name, 1.0)
     return Result(model=model, report=rep, exit_code=0 if not failed else 1, timings=timer.timings)
 
@@ -199,13 +201,14 @@ def _element_quality(model):
     return out
 
 
-def _slowest(faces, k=5):
+def _slowest(faces, seconds, k=5):
     """The k faces that took longest (mesher plus verification of the last pass): where
     a slow conversion spent its time."""
     def total(f):
-        return sum((f.get("seconds") or {}).values())
+        return sum((seconds.get(f["index"]) or {}).values())
     top = sorted(faces, key=total, reverse=True)[:k]
-    return [{"face": f["index"], "type": f["type"], **(f.get("seconds") or {})} for f in top if total(f) > 0]
+    return [{"face": f["index"], "type": f["type"], **(seconds.get(f["index"]) or {})}
+            for f in top if total(f) > 0]
 
 
 def _max(values):

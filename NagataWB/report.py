@@ -11,12 +11,16 @@ def _fmt(v, spec="%.4g"):
     return str(v)
 
 
-def build(source, options, faces, totals, timings):
-    """faces: the native-JSON face dicts (with rule, counts, predicted, measured, status)."""
+def build(source, options, faces, totals, timings, slowest_faces=(), face_seconds=None):
+    """faces: the native-JSON face dicts (with rule, counts, predicted, measured, status);
+    timings: seconds per stage; face_seconds {face: {mesh, verify}} and the slowest faces
+    go with them under timings_s (the only part of a report that varies by run)."""
+    times = {k: round(v, 4) for k, v in timings.items()}
+    times["slowest_faces"] = list(slowest_faces)
+    times["faces"] = {str(k): v for k, v in (face_seconds or {}).items()}
     return {"format": "nagata-report", "version": 1, "source": source,
             "tolerance": options.tolerance_dict(), "elements": options.elements,
-            "flip": options.flip, "faces": faces, "totals": totals,
-            "timings_s": {k: round(v, 4) for k, v in timings.items()}}
+            "flip": options.flip, "faces": faces, "totals": totals, "timings_s": times}
 
 
 def to_json(report):
@@ -57,11 +61,14 @@ def to_markdown(report):
             _fmt(f.get("min_angle_deg")), _fmt(pred.get("max_abs_radial_percent")),
             _fmt(meas.get("max_radial_percent")), _fmt(pred.get("max_normal_deg")),
             _fmt(meas.get("max_normal_deg")), _fmt(meas.get("max_distance")), status))
-    lines += ["", "Time per stage (s): " + ", ".join("%s %.3f" % kv for kv in report["timings_s"].items())]
-    slow = tot.get("slowest_faces") or []
+    times = report["timings_s"]
+    line = "Time per stage (s): " + ", ".join("%s %.3f" % kv for kv in times.items()
+                                               if isinstance(kv[1], (int, float)))
+    slow = times.get("slowest_faces") or []
     if slow:
-        lines.append("Slowest faces (s, last pass): " + ", ".join(
+        # (on the same line: every figure that varies by run is on this one line)
+        line += "; slowest faces (last pass): " + ", ".join(
             "face %d %s (%s)" % (f["face"], f["type"], ", ".join(
-                "%s %.2f" % (k, f[k]) for k in ("mesh", "verify") if k in f)) for f in slow))
-    lines.append("")
+                "%s %.2f" % (k, f[k]) for k in ("mesh", "verify") if k in f)) for f in slow)
+    lines += ["", line, ""]
     return "\n".join(lines)

@@ -1024,6 +1024,7 @@ class _FaceBuilder:
         allp = self.node_xyz(slice(None))
         tri, tri_uv, ft = _orient(tri, tri_uv, allp, face)
         quad, quad_uv, fq = _orient(quad, quad_uv, allp, face)
+        oriented = len(tri) + len(quad)         # (the repairs below change the count)
         # (a flipped [P, B, C, P] is [P, P, C, B]: back to the form the patches expect)
         quad, quad_uv, _ = boundary.tidy_collapsed(quad, quad_uv)
         if not structured and self.smooth_runs.get(fi):
@@ -1042,9 +1043,9 @@ class _FaceBuilder:
             tri_uv = np.concatenate([tri_uv, quv[rows, first], quv[rows, second]])
             quad, quad_uv = quad[~bad], quad_uv[~bad]
         total = len(tri) + len(quad)
-        if strict and 0 < ft + fq < total:
+        if strict and 0 < ft + fq < oriented:
             raise MeshError("mesher: face %d: the mesh is folded (%d of %d elements turn the other "
-                            "way)" % (fi, ft + fq, total))
+                            "way)" % (fi, ft + fq, oriented))
         node_uv_arr = np.array([node_uv[i] for i in ids.tolist()], float).reshape(-1, 2)
         back = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in node_uv_arr]).reshape(-1, 3)
         uv_error = float(np.linalg.norm(back - pts, axis=1).max()) if len(pts) else 0.0

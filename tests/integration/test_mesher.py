@@ -476,9 +476,13 @@ def attempts_of(result, fi):
 
 
 def check_gmsh_deaths(result, faces, why):
-    """On each face: every gmsh route of its chain was tried and died with `why`; the face
-    is then either meshed by a route without gmsh or left out."""
+    """On each face: every gmsh route of its chain was tried and died with `why` (after a
+    hang, only the first); the face is then either meshed by a route without gmsh or left
+    out."""
     want = gmsh_routes(mesher.ROUTES_FREE)
+    if "took more than" in why:
+        # a face gmsh hangs on is not given to gmsh again: the route without gmsh next
+        want = want[:1]
     for fi in faces:
         tried = attempts_of(result, fi)
         died = [(r, w) for r, w in tried if r in want]

@@ -195,11 +195,21 @@ def test_flip_turns_every_patch():
     assert b.report["totals"]["orientation_errors"] == 0
 
 
-def test_mesher_crash_is_an_error_of_that_input(monkeypatch):
+def test_a_gmsh_crash_costs_faces_a_route_not_the_input(monkeypatch):
+    """Every gmsh run aborts: the frustum's grids mesh without gmsh, its discs go on to
+    the route without gmsh (or are left out and reported), and the rest is converted."""
     monkeypatch.setenv("NAGATA_MESH_WORKER_FAULT", "abort")
-    with pytest.raises(MeshError) as err:
-        pipeline.convert(models.cone_frustum(), name="frustum.step")
-    assert "frustum.step" in str(err.value)
+    result = pipeline.convert(models.cone_frustum(), name="frustum.step")
+    faces = result.report["faces"]
+    assert result.model.patch_count() > 0
+    for f in faces:
+        if f["type"] != "plane":
+            assert f["route"] == "grid" and f["status"] == "ok", f
+        elif f["route"] is None:
+            assert f["status"] == "failed" and "SIGABRT" in f["reason"], f
+        else:
+            assert f["route"] == "occ-tri" and any("SIGABRT" in a[1] for a in f["route_attempts"]), f
+    assert result.exit_code == (0 if all(f["status"] == "ok" for f in faces) else 1)
 
 
 def test_cancel_stops_a_running_mesher(monkeypatch, tmp_path):
