@@ -301,9 +301,10 @@ class _Plan:
             if pts is None:
                 continue
             if len(faces) == 1:
-                # a free edge is the outline of the surface: on a plane nothing else sizes
-                # it, and a chord would cut the face short (its own radius sets the radial
-                # error there)
+                if self.infos[faces[0] - 1].kind != "plane":
+                    continue      # a curved face's own rule sizes its outline
+                # a plane's free edge is its outline: nothing else sizes it, and a chord
+                # would cut the face short (the edge's own radius sets the radial error)
                 out[ei] = sizing.sharp_edge_request(self.shape.Edges[ei - 1], pts,
                                                     [self.infos[faces[0] - 1]], self.options,
                                                     outline=True)
@@ -680,9 +681,10 @@ class _Plan:
             faces = [f for f in faces if f in mesh.faces]      # (not a face left out)
             if ids is not None and len(ids) >= 2 and len(self.edge_faces[ei]) == 1 and faces:
                 edge = self.shape.Edges[ei - 1]
-                if type(edge.Curve).__name__ != "Line":
-                    # a free curved edge is the surface's outline: its curve follows the
-                    # edge's tangents (on a plane the normals alone would make chords)
+                if type(edge.Curve).__name__ != "Line" and self.infos[faces[0] - 1].kind == "plane":
+                    # a plane's free curved edge is its outline: its curve follows the
+                    # edge's tangents (the plane's one normal alone would make chords; on a
+                    # curved face the normals already bend the curve along the surface)
                     tangents = _edge_tangents(edge, asm.nodes[np.asarray(ids)])
                     for k in range(len(ids) - 1):
                         asm.set_sharp_edge(ids[k], ids[k + 1], tangents[k], tangents[k + 1])

@@ -1027,7 +1027,9 @@ class _FaceBuilder:
         oriented = len(tri) + len(quad)         # (the repairs below change the count)
         # (a flipped [P, B, C, P] is [P, P, C, B]: back to the form the patches expect)
         quad, quad_uv, _ = boundary.tidy_collapsed(quad, quad_uv)
-        if not structured and self.smooth_runs.get(fi):
+        if not structured and self.smooth_runs.get(fi) and type(face.Surface).__name__ == "Plane":
+            # (planes only: measured on loose Bezier faces, the repair made a curved face's
+            # free mesh worse, 0.053 -> 0.108 deg)
             tri, tri_uv, quad, quad_uv = boundary.fix_ears(tri, tri_uv, quad, quad_uv, self.smooth_runs[fi])
             tri, tri_uv, _ = _orient(tri, tri_uv, allp, face)
         # a free mesh's non-convex (or flat-cornered) quad folds inside its patch: two
