@@ -38,7 +38,7 @@ def _run(inputs, out, *extra):
 def _same(first, second):
     assert sorted(first) == sorted(second)
     # 3 inputs x (10 formats + 2 reports)
-    assert len(first) == 3 * 12, sorted(first)
+    assert len(first) == 3 * (len(ALL_FORMATS.split(",")) + 2), sorted(first)
     differ = [n for n in first if first[n] != second[n]]
     assert [n for n in differ if ".report." not in n] == []
     assert [n for n in first if without_timings(n, first[n]) != without_timings(n, second[n])] == []
