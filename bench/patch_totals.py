@@ -132,6 +132,7 @@ def main(argv=None):
     for f in files:
         after.append(convert(args.nagata, f, args.timeout))
         print("after ", after[-1], flush=True)
+        _write(args.out, after, None, args.before)       # (what is measured so far)
     before = None
     if args.before_json:
         with open(args.before_json) as fh:
@@ -146,12 +147,15 @@ def main(argv=None):
                 print("before", before[-1], flush=True)
         finally:
             subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", tree], capture_output=True)
-    with open(os.path.join(args.out, "patch_totals.json"), "w") as fh:
-        json.dump({"rev": _head(), "after": after, "before": before, "before_rev": args.before},
-                  fh, indent=1)
-    with open(os.path.join(args.out, "RESULTS_patches.md"), "w") as fh:
-        fh.write(markdown(after, before, args.before))
+    _write(args.out, after, before, args.before)
     return 0
+
+
+def _write(out, after, before, rev):
+    with open(os.path.join(out, "patch_totals.json"), "w") as fh:
+        json.dump({"rev": _head(), "after": after, "before": before, "before_rev": rev}, fh, indent=1)
+    with open(os.path.join(out, "RESULTS_patches.md"), "w") as fh:
+        fh.write(markdown(after, before, rev))
 
 
 if __name__ == "__main__":
