@@ -1044,7 +1044,6 @@ class _FaceBuilder:
             tri = np.concatenate([tri, q[rows, first], q[rows, second]])
             tri_uv = np.concatenate([tri_uv, quv[rows, first], quv[rows, second]])
             quad, quad_uv = quad[~bad], quad_uv[~bad]
-        total = len(tri) + len(quad)
         if strict and 0 < ft + fq < oriented:
             raise MeshError("mesher: face %d: the mesh is folded (%d of %d elements turn the other "
                             "way)" % (fi, ft + fq, oriented))
