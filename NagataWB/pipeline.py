@@ -98,6 +98,7 @@ def convert(source, options=None, name=None):
     from NagataWB import report as report_mod
     from NagataWB.meshing import sizing
     from NagataWB.verification import verify
+    from NagataWB.errors import CapExceeded
     options = options or Options()
     check_options(options)
     timer = _Timer()
@@ -120,8 +121,17 @@ def convert(source, options=None, name=None):
     plan.face_map = face_map         # numbers in messages are the file's own
     timer.lap("size")
     model = None
+    refinement_stopped = None
     for refine_pass in range(options.refine_passes + 1):
-        face_plans, edge_counts = plan.mesh_plan()
+        try:
+            face_plans, edge_counts = plan.mesh_plan()
+        except CapExceeded as exc:
+            if model is None:
+                raise              # the first mesh alone is over the cap: refused
+            # refining further would pass the cap: keep the last pass, its failing faces
+            # reported as such (exit 1), not a refusal of a readable shape
+            refinement_stopped = str(exc)
+            break
         # each pass takes half of what is left of the bar, so it never runs backwards
         lo, hi = 1.0 - 0.9 * 0.5 ** refine_pass, 1.0 - 0.9 * 0.5 ** (refine_pass + 1)
         _progress(options, "%s: meshing (pass %d)" % (name, refine_pass + 1), lo)
@@ -166,6 +176,7 @@ def convert(source, options=None, name=None):
               "max_gap": gap, "boundary_edges": boundary, "nonmanifold_edges": nonmanifold,
               "orientation_errors": bad_orient, "max_patch_normal_vs_corner_deg": worst_orient,
               "refine_passes": plan.passes, "preparation": prep,
+              "refinement_stopped": refinement_stopped,
               "status": "ok" if not failed else "failed"}
     # seconds per face go with the stage times (they vary by run; nothing else does)
     face_seconds = {f["index"]: f.pop("seconds") for f in faces}
