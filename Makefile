@@ -1,7 +1,7 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
 PY := /usr/bin/python3
 
-.PHONY: deps demo test unit integration study bench
+.PHONY: deps demo test quick study bench
 
 deps:
 	@scripts/install-deps
@@ -11,6 +11,10 @@ demo: deps
 
 test: deps
 	$(PY) -m pytest -q tests
+
+# the fast part: the numpy core and the tests not marked slow (a few minutes)
+quick: deps
+	$(PY) -m pytest -q tests/unit tests/integration -m "not slow"
 
 study: deps
 	$(PY) -m core.study --out resources/study
