@@ -104,7 +104,13 @@ def markdown(after, before, rev):
         tot_a += a.get("patches") or 0
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", "Total patches: %d%s (files that did not finish count 0)."
-              % (tot_a, (", before (%s): %d" % (rev, tot_b)) if before else ""), ""]
+              % (tot_a, (", before (%s): %d" % (rev, tot_b)) if before else "")]
+    if before:
+        both = [(by_file[a["file"]]["patches"], a["patches"]) for a in after
+                if a.get("patches") and by_file.get(a["file"], {}).get("patches")]
+        lines.append("Over the %d files that finished both times: %d patches before, %d after."
+                     % (len(both), sum(b for b, _ in both), sum(x for _, x in both)))
+    lines.append("")
     lines += ["Exit codes: 0 every face meets the tolerance, 1 some face misses it or was left "
               "out (the report says which), 2 bad input or option, 3 internal failure; "
               "'-' a run stopped at the time limit.", ""]

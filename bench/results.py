@@ -190,6 +190,11 @@ def main(argv=None):
     parts.append(seed_lines(seed_doc))
     parts.append("\n")
     parts.append(_read(args.out, "RESULTS_seed.md"))
+    if os.path.exists(os.path.join(args.out, "RESULTS_patches.md")):
+        # (bench/patch_totals.py: the defaults on every file, before and after the
+        # per-face mesher and graded planes)
+        parts.append("\n## 4. Patches at the defaults, before and after\n")
+        parts.append(_read(args.out, "RESULTS_patches.md").split("\n", 1)[1])
     with open(os.path.join(args.out, "RESULTS.md"), "w") as fh:
         fh.write("\n".join(p.rstrip("\n") + "\n" for p in parts))
     return 0
