@@ -12,29 +12,17 @@ honoured under pytest only."""
 import json
 import os
 import shutil
-import subprocess
 
 import pytest
 
-from conftest import ROOT, SHARED_CAD
+from conftest import SHARED_CAD
 
-NAGATA = os.path.join(ROOT, "nagata")
-PY = "/usr/bin/python3"
-LOOSE = ("--radial", "0.5", "--normal", "2")
+# the converter run and its output lines as the fault tests have them
+from test_faults import LOOSE, _lines, nagata  # noqa: E402
+
 T106 = os.path.join(SHARED_CAD, "gmsh_mesh_T106_V3.step")
 SEWFACES = os.path.join(SHARED_CAD, "gmsh_sewfaces.step")
 HAMMER = os.path.join(SHARED_CAD, "occt_hammer.iges")
-
-
-def nagata(args, env=None, timeout=300):
-    full = dict(os.environ)
-    full.update(env or {})
-    return subprocess.run([PY, NAGATA, "convert", *args], stdout=subprocess.PIPE,
-                          stderr=subprocess.PIPE, text=True, env=full, timeout=timeout)
-
-
-def _lines(text):
-    return [ln for ln in text.splitlines() if ln.strip()]
 
 
 @pytest.fixture(scope="module")
