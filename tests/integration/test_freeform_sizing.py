@@ -7,12 +7,11 @@ import math
 import numpy as np
 import pytest
 
+from conftest import ROOT
 from fc import Part
 
 from core import rules
 from core.errors import measure
-from core.model import ContactModel
-from core.nagata import TriPatches
 from NagataWB import models
 from NagataWB.cadinput import recognize
 from NagataWB.meshing import sizing
@@ -26,18 +25,15 @@ def sheet():
 
 
 def structured_model(face, n):
-    """2 n^2 Nagata triangles over the face's parameter box, nodes and normals exact."""
-    u0, u1, v0, v1 = face.ParameterRange
-    us, vs = np.linspace(u0, u1, n + 1), np.linspace(v0, v1, n + 1)
-    nodes = np.array([[tuple(face.valueAt(a, b)) for b in vs] for a in us]).reshape(-1, 3)
-    normals = np.array([[tuple(face.normalAt(a, b)) for b in vs] for a in us]).reshape(-1, 3)
-    i, j = np.meshgrid(np.arange(n), np.arange(n), indexing="ij")
-    a = (i * (n + 1) + j).ravel()
-    tri = np.concatenate([np.stack([a, a + n + 1, a + n + 2], 1), np.stack([a, a + n + 2, a + 1], 1)])
-    patches = TriPatches.from_normals(nodes[tri], normals[tri])
-    model = ContactModel(nodes)
-    model.add_patches("tri", tri, normals[tri], patches.c, 1)
-    return model
+    """2 n^2 Nagata triangles over the face's parameter box, nodes and normals exact (the
+    benchmark's own model, bench/freeform_cost.grid_model)."""
+    import os
+    import sys
+    bench = os.path.join(ROOT, "bench")
+    if bench not in sys.path:
+        sys.path.insert(0, bench)
+    from freeform_cost import grid_model
+    return grid_model([face], n)
 
 
 def test_bspline_sheet_is_one_freeform_face(sheet):
