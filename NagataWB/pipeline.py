@@ -270,7 +270,8 @@ class _Plan:
         from NagataWB.meshing import mesher
         self.cusps = {}          # face -> corner points where its boundary edges are tangent
         self.cusp_edges = set()  # edges meeting another tangentially at a face's corner
-        for fi, a, b, point in mesher.cusp_corners(shape):
+        self.cusp_corners = mesher.cusp_corners(shape)     # once: planning asks many times
+        for fi, a, b, point in self.cusp_corners:
             self.cusps.setdefault(fi, []).append(point)
             self.cusp_edges.update((a, b))
         self.topology = mesher.topology_base(shape)     # what planning needs of the shape, once
@@ -437,7 +438,8 @@ class _Plan:
         """The mesher's own reconciled counts for these plans (one place: mesher.plan_counts)."""
         from NagataWB.meshing import mesher
         topo = mesher.face_topology(self.shape, face_plans, self.topology)
-        return topo, mesher.plan_counts(self.shape, topo, face_plans, requests, self.name)
+        return topo, mesher.plan_counts(self.shape, topo, face_plans, requests, self.name,
+                                        self.cusp_corners)
 
     def _break_chains(self, face_plans, requests):
         """Structured faces whose paired counts come from far along a chain of grids (a
@@ -575,7 +577,8 @@ class _Plan:
         mesh = mesher.mesh_shape(self.shape, face_plans, edge_counts,
                                  timeout=self.options.mesh_timeout, input_name=self.name,
                                  poll=self.poll, edge_profiles=self.edge_profiles,
-                                 topology=self.topology, progress=self.mesh_progress)
+                                 topology=self.topology, progress=self.mesh_progress,
+                                 cusps=self.cusp_corners)
         self.used_counts = dict(mesh.edge_counts)
         # (the mesher numbers faces as the prepared shape does; the report row says which)
         self.mesh_failed = {fi: re.sub(r"mesher: face \d+: ", "", why) for fi, why in mesh.failed.items()}

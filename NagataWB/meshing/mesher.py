@@ -168,11 +168,14 @@ def cusp_corners(shape, max_angle_deg=CUSP_DEG):
     return out
 
 
-def cusp_pairs(shape, max_angle_deg=CUSP_DEG):
-    """[(edge a, edge b)] meeting at a cusp corner (see cusp_corners).  The element in
-    such a corner takes its normal's sign from (spacing x geodesic curvature) of one side
-    against the other, so both sides need about the same spacing or the patch turns over."""
-    return sorted({(min(a, b), max(a, b)) for _, a, b, _ in cusp_corners(shape, max_angle_deg)})
+def cusp_pairs(shape, max_angle_deg=CUSP_DEG, corners=None):
+    """[(edge a, edge b)] meeting at a cusp corner (see cusp_corners; corners: its result,
+    if the caller has it).  The element in such a corner takes its normal's sign from
+    (spacing x geodesic curvature) of one side against the other, so both sides need
+    about the same spacing or the patch turns over."""
+    if corners is None:
+        corners = cusp_corners(shape, max_angle_deg)
+    return sorted({(min(a, b), max(a, b)) for _, a, b, _ in corners})
 
 
 def _shared_vertex(a, b):
@@ -364,16 +367,17 @@ def _check_inputs(shape, face_plans, edge_counts, name):
             raise InputError("%s: edge %d: element count %r is not a whole number >= 1" % (name, i, n))
 
 
-def plan_counts(shape, topo, face_plans, edge_counts, name):
+def plan_counts(shape, topo, face_plans, edge_counts, name, cusps=None):
     """Edge counts reconciled over the shape (meshplan), with the counts a mesh needs at
-    least, poles, and matched spacings at cusps."""
+    least, poles, and matched spacings at cusps (cusps: cusp_corners(shape), if the
+    caller has it: it plans many times per shape)."""
     requested = dict(edge_counts)
     for extra in (_pole_requests(shape, topo, requested, face_plans), _minimum_counts(shape)):
         for e, n in extra.items():
             requested[e] = max(requested.get(e, 1), n)
     face_requests = {i: tuple(p["counts"]) for i, p in face_plans.items() if p.get("counts")}
     on_faces = {e for f in topo for e in f["edges"]}
-    cusps = cusp_pairs(shape)
+    cusps = cusp_pairs(shape, corners=cusps)
     lengths = {i: e.Length for i, e in enumerate(shape.Edges, start=1)}
     # counts only grow, so matching the cusps' spacings settles in a few rounds (and
     # stops after two, at most 64 times a count, if a tiny edge keeps asking)
@@ -404,7 +408,7 @@ SLIVER_DEG = 2.0         # a curved face's triangles below this send it to the n
 
 def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>", algorithm=6,
                keep_dir=None, poll=None, workers=None, edge_profiles=None, topology=None,
-               progress=None):
+               progress=None, cusps=None):
     """Mesh `shape` conformingly (see the module doc); returns a MeshResult.
 
     algorithm: gmsh's Mesh.Algorithm for the occ route (6 Frontal-Delaunay, the default);
@@ -414,7 +418,8 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     processes run side by side (default: up to two, one per core); edge_profiles {edge:
     (arc lengths, target spacings)}: nodes of those edges graded to follow the spacing
     (else equal arc lengths); topology: topology_base(shape), if the caller has it;
-    progress(faces done, faces) is called as faces are meshed, at most every 2 s."""
+    progress(faces done, faces) is called as faces are meshed, at most every 2 s; cusps:
+    cusp_corners(shape), if the caller has it."""
     if int(algorithm) not in (1, 2, 5, 6, 7, 8, 9, 11):
         raise InputError("%s: gmsh has no 2D meshing algorithm %r" % (input_name, algorithm))
     t_start = time.time()
@@ -426,7 +431,9 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
         topo = face_topology(shape, face_plans, topology)
     except MeshError as exc:
         raise _named(exc, name) from None
-    counts = plan_counts(shape, topo, face_plans, edge_counts, name)
+    if cusps is None:
+        cusps = cusp_corners(shape)
+    counts = plan_counts(shape, topo, face_plans, edge_counts, name, cusps)
     index_of = edge_index(shape)
     nodes, edge_ids, edge_params = boundary.discretise_edges(shape, counts, index_of, edge_profiles)
     build = _FaceBuilder(shape, nodes, name, set(edge_profiles or ()))
@@ -444,7 +451,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             loop_error[fi] = "OCC: %s" % (str(exc).strip() or type(exc).__name__)
 
     # faces with cusp corners: a sliver in the corner is the geometry's, not a route's
-    cusp_faces = {fi for fi, _, _, _ in cusp_corners(shape)}
+    cusp_faces = {fi for fi, _, _, _ in cusps}
     routes = {}
     for f in topo:
         fi = f["index"]
