@@ -97,6 +97,10 @@ def build_parser():
                    help="refuse inputs that would need more patches (default 2000000)")
     c.add_argument("--mesh-timeout", type=_positive, default=600.0, metavar="S",
                    help="time limit of one meshing run in seconds (default 600)")
+    c.add_argument("--time-limit", type=_optional_positive, default=240.0, metavar="S",
+                   help="start no refinement pass that would end more than S seconds after the "
+                        "input's start; the faces still missing are reported (exit 1) "
+                        "(default 240; 'off': refine up to the pass limit)")
     c.add_argument("--jobs", type=int, default=1, metavar="N", help="convert N files in parallel")
     c.add_argument("--force", action="store_true", help="overwrite existing outputs")
     c.add_argument("--quiet", action="store_true", help="no progress on standard error")
@@ -123,7 +127,8 @@ def options_from_args(args, progress=None):
     from NagataWB.pipeline import Options
     return Options(radial_percent=args.radial, normal_deg=args.normal, distance=args.distance,
                    elements=args.elements, flip=args.flip, max_aspect=args.max_aspect,
-                   max_patches=args.max_patches, mesh_timeout=args.mesh_timeout, progress=progress)
+                   max_patches=args.max_patches, mesh_timeout=args.mesh_timeout,
+                   time_limit=args.time_limit, progress=progress)
 
 
 def convert_one(args, inp, on_stage=None):
@@ -142,7 +147,8 @@ def convert_one(args, inp, on_stage=None):
             if on_stage is not None:
                 on_stage(message.split(": ", 1)[-1])
             if not args.quiet:
-                sys.stderr.write("[%3d%%] %s\n" % (round(100 * fraction), message))
+                # seconds since this input started: where a long run spent its time
+                sys.stderr.write("[%3d%% %4.0f s] %s\n" % (round(100 * fraction), time.perf_counter() - t0, message))
                 sys.stderr.flush()
         result = convert(inp, options_from_args(args, progress))
         numbers = {"first_node": getattr(args, "first_node", None), "first_element": getattr(args, "first_element", None)}

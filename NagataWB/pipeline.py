@@ -8,6 +8,7 @@
 
 source: a path (STEP/IGES/BREP), a Part.Shape, or a list of Part.Face.
 """
+import dataclasses
 import math
 import os
 import re
@@ -31,6 +32,9 @@ class Options:
     max_patches: int = 2_000_000             # refuse work that would exceed this
     refine_passes: int = 5                   # bounded re-meshing of faces that miss
     mesh_timeout: float = 600.0              # seconds for one gmsh run
+    # no refinement pass is started that would end past this many seconds since the start
+    # (its length foreseen from the last pass's); None: no limit
+    time_limit: Optional[float] = 240.0
     sew_tolerance: Optional[float] = None
     progress: Optional[Callable[[str, float], None]] = None   # (stage message, fraction 0..1)
     cancel: Optional[Callable[[], bool]] = None               # returns True to stop
@@ -66,6 +70,9 @@ def check_options(options):
         raise InputError("option max-aspect: must be a positive number, got %r" % options.max_aspect)
     if not (isinstance(options.max_patches, int) and options.max_patches > 0):
         raise InputError("option max-patches: must be a positive integer, got %r" % options.max_patches)
+    if options.time_limit is not None and not (isinstance(options.time_limit, (int, float))
+                                               and math.isfinite(options.time_limit) and options.time_limit > 0):
+        raise InputError("option time-limit: must be a positive number of seconds, got %r" % options.time_limit)
 
 
 def _progress(options, message, fraction):
@@ -101,6 +108,7 @@ def convert(source, options=None, name=None):
     from NagataWB.errors import CapExceeded
     options = options or Options()
     check_options(options)
+    t_start = time.perf_counter()
     timer = _Timer()
     if isinstance(source, (str, os.PathLike)):
         name = name or os.path.basename(str(source))
@@ -123,6 +131,7 @@ def convert(source, options=None, name=None):
     model = None
     refinement_stopped = None
     for refine_pass in range(options.refine_passes + 1):
+        pass_start = time.perf_counter()
         try:
             face_plans, edge_counts = plan.mesh_plan()
         except CapExceeded as exc:
@@ -149,6 +158,14 @@ def convert(source, options=None, name=None):
             lo + (0.5 + 0.5 * (k - 1) / n) * (hi - lo)))
         timer.lap("verify")
         if not failing or refine_pass == options.refine_passes:
+            break
+        now = time.perf_counter()
+        if options.time_limit is not None and 2 * now - pass_start - t_start > options.time_limit:
+            # the next pass takes about as long as this one (a refined pass meshes and
+            # verifies more, rarely much more): started only if it ends in time
+            refinement_stopped = ("time limit: pass %d would end past %.0f s (--time-limit); "
+                                  "the faces that miss are those of pass %d"
+                                  % (refine_pass + 2, options.time_limit, refine_pass + 1))
             break
         plan.refine(failing)
     gap, boundary, nonmanifold = verify.edge_gaps(model)
@@ -252,6 +269,9 @@ PLANE_GRADING = 1.0
 CHAIN_RATIO, CHAIN_SLACK = 3.0, 8
 # a graded plane's edge spacing at most this times the size grown from the rest of its boundary
 QUALITY_JUMP = 2.0
+# a face whose error fell slower than step^SLOW_ORDER in each of its last two refinements
+# is not refined further (the mesh is not what limits it)
+SLOW_ORDER = 0.5
 
 
 class _Plan:
@@ -290,19 +310,88 @@ class _Plan:
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
         # free-form faces: meshed freely (triangles) at the sizes their curvature asks for,
         # a size map refined where the patches miss (sizing.freeform_size_map)
-        self.size_maps = {fi: None for fi, info in enumerate(infos, start=1) if info.surface is None}
+        # free-form faces swept along a straight line: grids graded along the profile
+        # (sizing.extrusion_direction), the rest meshed freely with a size map
+        self.extrusions = self._extrusions()
+        self.profile_edges = {ei for ext in self.extrusions.values() for ei in ext["profiles"]}
+        self.sweep_edges = {ei for ext in self.extrusions.values() for ei in ext["generators"]}
+        self.profiles = {}       # (edge, refinement) -> profile_spacing of a profile edge
+        self.size_maps = {fi: None for fi, info in enumerate(infos, start=1)
+                          if info.surface is None and fi not in self.extrusions}
         self.unstructured |= set(self.size_maps)
         self.patch_errors = {}   # free-form face -> (patch centres, worst tolerance ratio per patch)
         self.refinement = {i: 1.0 for i in self.sizings}
         self.used_counts = {}    # edge -> elements of the last mesh
         self.count_floor = {}    # edge -> at least this many elements (refined faces)
         self.factors = {}        # face -> its last refinement factor
+        self.orders = {}         # face -> convergence order seen in each of its refinements
         # while gmsh runs: the caller's cancel
         self.poll = None if options.cancel is None else (lambda: _check_cancel(options, "%s: meshing" % name))
         self.passes = 0
         self.measured = {}
         self.measured_key = {}
         self.patch_counts = {}
+
+    def _extrusions(self):
+        """{face: {direction, generators, profiles}} of the free-form faces that are
+        extrusions with one wire of four sides, two opposite ones along the sweep."""
+        from NagataWB.meshing import sizing
+        out = {}
+        for fi, info in enumerate(self.infos, start=1):
+            entry = self.topology[fi - 1]
+            if info.surface is not None or not entry["structurable"] or len(entry["edges"]) != 4:
+                continue
+            face = self.shape.Faces[fi - 1]
+            try:
+                direction = sizing.extrusion_direction(face)
+            except Exception:     # OCC refusing the surface's poles: a free-form face
+                direction = None
+            if direction is None:
+                continue
+            sides = entry["edges"]
+            along = [sizing.is_generator(self.shape.Edges[ei - 1], direction) for ei in sides]
+            if along not in ([True, False, True, False], [False, True, False, True]):
+                continue
+            out[fi] = {"direction": direction,
+                       "generators": {ei for ei, g in zip(sides, along) if g},
+                       "profiles": {ei for ei, g in zip(sides, along) if not g}}
+            sz = self.sizings[fi]
+            self.sizings[fi] = dataclasses.replace(
+                sz, element="tri" if self.options.elements == "tri" else "quad",
+                rule="extrusion along (%s): a grid graded along the profile by the curvature "
+                     "law there (SEED.md 4's circle law, as on a cylinder, with the free-form "
+                     "gradient terms), one element along the sweep"
+                     % ", ".join("%.4g" % x for x in direction))
+        return out
+
+    def _profile_request(self, fi, ei):
+        """Elements of a profile edge of an extrusion; its graded spacing joins
+        edge_profiles.  Both profile edges of the face get one spacing, from the larger
+        curvature of the two at each fraction of their length: their nodes then face each
+        other along the sweep, and the grid's lines run along it."""
+        from NagataWB.meshing import sizing
+        ext = self.extrusions[fi]
+        key = (fi, self.refinement[fi])
+        if key not in self.profiles:
+            a, b = sorted(ext["profiles"])
+            ea, eb = self.shape.Edges[a - 1], self.shape.Edges[b - 1]
+            ta, ka = sizing.profile_curvature(ea)
+            _, kb = sizing.profile_curvature(eb)
+            # b runs the other way if its first point is across the sweep from a's last
+            pa = np.array(tuple(ea.valueAt(ea.FirstParameter)))
+            ends = [np.array(tuple(eb.valueAt(x))) for x in (eb.FirstParameter, eb.LastParameter)]
+            across = [np.linalg.norm(np.cross(p - pa, ext["direction"])) for p in ends]
+            reverse = across[1] < across[0]
+            k = np.maximum(ka, kb[::-1] if reverse else kb)
+            floor = sizing.MIN_SIZE_FRACTION * self.shape.Faces[fi - 1].BoundBox.DiagonalLength
+            length = max(ea.Length, eb.Length)
+            s, h = sizing.profile_spacing(length, ta, k, self.options, self.refinement[fi], floor)
+            t = s / length
+            self.profiles[key] = {a: (t * ea.Length, h),
+                                  b: ((1.0 - t[::-1]) * eb.Length, h[::-1]) if reverse else (t * eb.Length, h)}
+        profile = self.profiles[key][ei]
+        self.edge_profiles[ei] = _merge_profile(self.edge_profiles.get(ei), profile)
+        return sizing.profile_count(profile)
 
     def _sharp_edge_requests(self):
         """Counts the sharp CAD edges need as curves of their own (see sizing)."""
@@ -336,14 +425,20 @@ class _Plan:
         self.own_requests = own = {}     # (face, edge) -> what the face's own rule asks
         for fi, info in enumerate(self.infos, start=1):
             sz = self.sizings[fi]
-            steps = {k: v / self.refinement[fi] for k, v in sizing.face_steps(info, sz).items()}
+            steps = {} if fi in self.extrusions else \
+                {k: v / self.refinement[fi] for k, v in sizing.face_steps(info, sz).items()}
             smap = self._size_map(fi) if fi in self.size_maps else None
+            ext = self.extrusions.get(fi)
             for ei in self.face_edges[fi]:
                 pts = self.edge_samples.get(ei)
                 if pts is None:
                     continue
-                n = self._edge_request(fi, ei, info, steps, pts) if smap is None else \
-                    self._map_edge_request(ei, smap, pts)
+                if ext is not None:
+                    n = 1 if ei in ext["generators"] else self._profile_request(fi, ei)
+                elif smap is None:
+                    n = self._edge_request(fi, ei, info, steps, pts)
+                else:
+                    n = self._map_edge_request(ei, smap, pts)
                 own[(fi, ei)] = max(own.get((fi, ei), 1), n)
                 requests[ei] = max(requests.get(ei, 1), own[(fi, ei)])
             # triangles on quad-ruled faces are the seed's four triangles per quad
@@ -358,6 +453,14 @@ class _Plan:
             if smap is not None:
                 # no size of its own pushed onto its edges: they follow the map (above)
                 face_plans[fi] = {"quads": False, "structured": False, "size": None, "size_map": smap}
+            if ext is not None:
+                # a grid (the tri policy splits its quads as on a cylinder); meshed freely
+                # only as a fallback, no finer than its boundary
+                free = fi in self.unstructured
+                face_plans[fi] = {"quads": not free or self.options.elements == "quad",
+                                  "structured": not free, "size": None}
+                self.sizings[fi] = dataclasses.replace(self.sizings[fi], counts={
+                    "profile": max(own.get((fi, e), 1) for e in ext["profiles"]), "sweep": 1})
             if info.kind == "plane" and fi in self.unstructured:
                 # a plane is exact with any mesh: its boundary nodes as the neighbours need
                 # them, the interior growing away from them (recombined quads are exact
@@ -367,6 +470,13 @@ class _Plan:
         for ei, n in self.count_floor.items():
             requests[ei] = max(requests.get(ei, 1), n)
         for ei, n in self.sharp_requests.items():
+            if ei in self.profile_edges:
+                continue          # graded by its own curvature already (_profile_request)
+            if ei in self.sweep_edges:
+                # straight along an extrusion's sweep: refining the faces beside it
+                # asks nothing of it
+                requests[ei] = max(requests.get(ei, 1), n)
+                continue
             # refined faces refine their sharp edges too
             factor = max(self.refinement[f] for f in self.edge_faces[ei])
             requests[ei] = max(requests.get(ei, 1), int(math.ceil(n * factor - 1e-9)))
@@ -518,8 +628,7 @@ class _Plan:
                 if n > requests.get(ei, 1):
                     requests[ei] = n
                     self.quality_raised[ei] = n
-                    old = self.edge_profiles.get(ei)
-                    self.edge_profiles[ei] = (s, h if old is None else np.minimum(h, old[1]))
+                    self.edge_profiles[ei] = _merge_profile(self.edge_profiles.get(ei), (s, h))
 
     def _estimate(self, face_plans, requests):
         """(total, {face: patches}, counts): patches each face will get, from the counts the
@@ -774,9 +883,21 @@ class _Plan:
             past.append(ratio)
             normal = self.measured.get(fi, {}).get("max_normal_deg")
             folded = normal is not None and normal > FOLD_DEG
-            if len(past) >= 3 and ratio > 0.9 * past[-2] and past[-2] > 0.9 * past[-3] and not folded:
+            # (a fold is re-meshed freely first; one that stays after that, or on an
+            # extrusion's grid, is the file's, and refining does not unfold it)
+            may_freeze = not folded or fi in self.fallbacks or fi in self.extrusions
+            if len(past) >= 2 and fi in self.factors:
+                # the order of convergence the last refinement showed
+                self.orders.setdefault(fi, []).append(
+                    math.log(max(past[-2] / ratio, 1e-300)) / math.log(self.factors[fi]))
+            slow = self.orders.get(fi, [])[-2:]
+            if may_freeze and ((len(past) >= 3 and ratio > 0.9 * past[-2] and past[-2] > 0.9 * past[-3])
+                               or (len(slow) == 2 and max(slow) < SLOW_ORDER)):
                 # refining did not help, twice (a free mesh's worst element may not improve
-                # in one pass; a node the file puts off its face never does): stop refining
+                # in one pass; a node the file puts off its face never does), or helped far
+                # less than the steps shrank (an error that is not the mesh's: counts
+                # doubling each pass for 1 % of gain blew fusee's cylinder 79 up to
+                # 341 916 patches): stop refining
                 self.frozen.add(fi)
             if fi in self.frozen:
                 continue
@@ -787,7 +908,9 @@ class _Plan:
                 floor = sizing.MIN_SIZE_FRACTION * self.shape.Faces[fi - 1].BoundBox.DiagonalLength
                 self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres, ratios, min_size=floor)
                 continue
-            if folded and fi not in self.fallbacks:
+            if folded and fi not in self.fallbacks and fi not in self.extrusions:
+                # (an extrusion's grid is its right mesh: a fold there is the file's, edges
+                # far off the face, and a free mesh would only spread it)
                 # a folded grid (a squashed corner of a three-sided face, slivers along a
                 # long curved side) does not unfold by refining it: mesh the face freely,
                 # no coarser than its curved boundary (see mesh_plan)
@@ -809,7 +932,10 @@ class _Plan:
             # far above its own rule's: else refining it can leave its mesh unchanged
             # (curved edges only: along a straight edge of a ruled face the rules ask
             # for nothing, and extra counts there only spread into the neighbours)
+            sweep = self.extrusions.get(fi, {}).get("generators", ())
             for ei in set(self.face_edges[fi]):
+                if ei in sweep:
+                    continue      # exact with one element along an extrusion's sweep
                 if ei in self.used_counts and type(self.shape.Edges[ei - 1].Curve).__name__ != "Line":
                     self.count_floor[ei] = max(self.count_floor.get(ei, 1),
                                                int(math.ceil(self.used_counts[ei] * factor - 1e-9)))
@@ -843,6 +969,15 @@ class _Plan:
         order = sorted(range(len(records)), key=lambda k: records[k]["index"])
         self.record_faces = [k + 1 for k in order]     # the shape's face of each record
         return [records[k] for k in order]
+
+
+def _merge_profile(old, new):
+    """The finer of two spacing profiles (arc lengths, spacings) of one edge, on the union
+    of their arc lengths."""
+    if old is None:
+        return new
+    s = np.union1d(old[0], new[0])
+    return s, np.minimum(np.interp(s, old[0], old[1]), np.interp(s, new[0], new[1]))
 
 
 def _apex_quads(cone, nodes, tri, quad, quad_uv, tri_uv, size):

@@ -40,6 +40,8 @@ def to_markdown(report):
                 "refine_passes", "status"):
         if key in tot:
             lines.append("| %s | %s |" % (key, _fmt(tot[key])))
+    if tot.get("refinement_stopped"):
+        lines += ["", "Refinement stopped: %s." % tot["refinement_stopped"].rstrip(".")]
     prep = tot.get("preparation")
     if isinstance(prep, dict) and prep.get("route"):
         tried = prep.get("route_attempts") or []

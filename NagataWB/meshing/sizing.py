@@ -232,6 +232,7 @@ MAP_NEIGHBOURS = 4             # map points an interpolated size is taken from
 # only seen at the map's points, and a flat sample next to a curved one must not spread a
 # large size over the slope between them (nor make gmsh jump from one size to the other)
 SIZE_GRADING = 0.25
+CURVATURE_SPREAD = 10.0        # first sizes: curvature at most this times the face's median
 
 
 def _half_angles_for(curvature, options, element="tri"):
@@ -343,6 +344,17 @@ def freeform_size_map(face, info, options, n=MAP_GRID):
     else:
         x, k, grad = x[inside], k[inside], grad[inside]
     size = face.BoundBox.DiagonalLength
+    # a spike of curvature far above the rest of the face (a corner where a blend's pole
+    # row nearly collapses: 11 390 against a median of 1.04 on a 2 mm face of the housing
+    # top, which asked for 89 849 patches) sets the first sizes by the face's typical
+    # curvature, at most CURVATURE_SPREAD times it; refinement then goes where patches miss
+    finite = np.isfinite(k)
+    if finite.any():
+        cap = CURVATURE_SPREAD * max(float(np.median(k[finite])), 1.0 / size)
+        spike = finite & (k > cap)
+        k = np.where(spike, cap, k)
+        if grad is not None:
+            grad = np.where(spike, np.nan, grad)
     h = freeform_sizes(k, options, size, gradient=grad)
     keep = np.isfinite(h) & np.isfinite(x).all(axis=1)
     return graded(np.column_stack([x[keep], h[keep]]))
@@ -442,3 +454,109 @@ def _largest_curvature(edge):
         except Exception:  # OCC raises where the curvature is undefined (a cusp)
             continue
     return kappa
+
+
+# ---------------------------------------------------------------- extrusions
+#
+# A free-form face swept along a straight direction (SurfaceOfExtrusion, or a B-spline
+# surface of degree 1 between two rows of poles one vector apart) has the same normal all
+# along each line in that direction: one element across that way is exact (the Nagata
+# edge between equal normals is the straight line), and along the profile its elements
+# are circle arcs of the profile's curvature, as on a cylinder.  So such a face is a grid
+# whose nodes along the profile follow the curvature law there (graded), one element
+# along the sweep, instead of a free mesh at the smallest size of the whole face (the
+# extruded blade profiles of gmsh_mesh_T106_V3: 902 uniform nodes along a 270 mm side for
+# its 1 mm leading edge).
+PROFILE_SAMPLES = 2049         # curvature samples along a profile edge
+SWEEP_TOL = 1e-9               # relative: pole rows one vector apart, generators parallel
+
+
+def extrusion_direction(face):
+    """Unit vector (3,) along which the face is an extrusion, or None."""
+    s = face.Surface
+    kind = type(s).__name__
+    d = None
+    if kind == "SurfaceOfExtrusion":
+        d = np.array(tuple(s.Direction), float)
+    elif kind == "BSplineSurface":
+        poles = np.array([[tuple(p) for p in row] for row in s.getPoles()], float)
+        weights = np.array(s.getWeights(), float)
+        scale = max(float(np.ptp(poles.reshape(-1, 3), axis=0).max()), 1e-300)
+        for degree, count, axis in ((s.VDegree, s.NbVPoles, 1), (s.UDegree, s.NbUPoles, 0)):
+            if degree != 1 or count != 2:
+                continue
+            rows = np.moveaxis(poles, axis, 0)          # (2, n, 3)
+            w = np.moveaxis(weights, axis, 0)
+            step = rows[1] - rows[0]
+            if np.ptp(w, axis=0).max() > SWEEP_TOL * max(float(w.max()), 1e-300):
+                continue        # rational and weighted apart: not a translation
+            if np.ptp(step, axis=0).max() <= SWEEP_TOL * scale:
+                d = step[0]
+                break
+    if d is None:
+        return None
+    n = float(np.linalg.norm(d))
+    return d / n if n > 0 else None
+
+
+def is_generator(edge, direction, tol=SWEEP_TOL):
+    """True if the edge is a straight segment along the sweep direction."""
+    if edge.Degenerated or edge.Length <= 0:
+        return False
+    a = np.array(tuple(edge.valueAt(edge.FirstParameter)), float)
+    b = np.array(tuple(edge.valueAt(edge.LastParameter)), float)
+    m = np.array(tuple(edge.valueAt(0.5 * (edge.FirstParameter + edge.LastParameter))), float)
+    chord = b - a
+    length = float(np.linalg.norm(chord))
+    if length <= 0 or abs(edge.Length - length) > 1e3 * tol * length:
+        return False        # curved (its length exceeds its chord)
+    off = np.linalg.norm(np.cross(m - a, chord)) / length
+    return float(np.linalg.norm(np.cross(chord / length, direction))) <= 1e3 * tol and off <= 1e3 * tol * length
+
+
+def _graded_spacing(s, h, grading=SIZE_GRADING):
+    """h limited to min_j (h_j + grading |s - s_j|) along s (sorted): no jump in size."""
+    fwd = np.minimum.accumulate(h - grading * s) + grading * s
+    bwd = (np.minimum.accumulate((h + grading * s)[::-1]))[::-1] - grading * s
+    return np.minimum(h, np.minimum(fwd, bwd))
+
+
+def profile_curvature(edge, samples=PROFILE_SAMPLES):
+    """(arc length fractions t (S,) from 0 to 1, curvature (S,)) along an edge: the largest
+    curvature of each sample and its two neighbours, so that a narrow peak between samples
+    (a leading edge) is not stepped over."""
+    length = float(edge.Length)
+    t = np.linspace(0.0, 1.0, samples)
+    k = np.zeros(samples)
+    for i, x in enumerate(t):
+        try:
+            k[i] = abs(edge.curvatureAt(edge.getParameterByLength(float(x) * length)))
+        except Exception:  # OCC raises where the curvature is undefined
+            k[i] = 0.0
+    k[~np.isfinite(k)] = 0.0
+    return t, np.maximum(k, np.maximum(np.concatenate([k[1:], k[-1:]]), np.concatenate([k[:1], k[:-1]])))
+
+
+def profile_spacing(length, t, k, options, refinement=1.0, floor=0.0):
+    """(arc lengths (S,), target spacings (S,)) along a profile edge of an extrusion of
+    this length and curvature k at arc length fractions t: the circle law at k, h = 2 a / k
+    with a the half-angle the tolerance admits (SEED.md 4, as a cylinder's elements per
+    angle), and the gradient terms of freeform_sizes, divided by `refinement`, at least
+    `floor`, at most the edge's length, graded (SIZE_GRADING)."""
+    s = np.asarray(t, float) * float(length)
+    k = np.asarray(k, float)
+    # with the gradient terms of the free-form law: where the curvature changes along the
+    # profile (an inflection, the end of a leading-edge circle) a quadratic element misses
+    # by |dk/ds| l^2, not by the circle law (measured on models.bspline_extrusion:
+    # 0.19 deg at its inflections at the circle law's lengths)
+    gradient = np.abs(np.gradient(k, s)) if len(s) > 1 else None
+    h = freeform_sizes(k, options, length, element="quad", gradient=gradient) * FREE_EDGE_EXCESS
+    h = np.nan_to_num(h, nan=length, posinf=length) / max(refinement, 1e-300)
+    h = np.clip(h, max(floor, 1e-12 * length), length)
+    return s, _graded_spacing(s, h)
+
+
+def profile_count(profile):
+    """Elements along an edge whose spacing follows profile (arc lengths, spacings)."""
+    s, h = profile
+    return max(1, int(math.ceil(float(np.trapz(1.0 / h, s)) - 1e-9)))

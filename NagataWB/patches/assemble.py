@@ -32,6 +32,22 @@ def face_node_normals(face, info, points, uv):
     """Oriented unit normals of one CAD face at points (n, 3), uv (n, 2) its parameters."""
     if info.surface is not None:
         return info.surface.normal(points)
+    import FreeCAD
+    points = np.asarray(points, float).reshape(-1, 3)
+    uv = np.array(uv, float).reshape(-1, 2)
+    # a node whose (u, v), from the file's p-curves, is elsewhere on the surface than the
+    # node itself (p-curves 2.3 mm off their 3D edges in gmsh_mesh_T106_V3.step): the
+    # normal at the node's own foot point, which the verification measures against
+    back = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in uv]).reshape(-1, 3)
+    off = np.linalg.norm(back - points, axis=1)
+    tol = 1e-7 * max(face.BoundBox.DiagonalLength, 1e-300)
+    for k in np.flatnonzero(off > tol):
+        try:
+            u, v = face.Surface.parameter(FreeCAD.Vector(*points[k]))
+        except Exception:     # OCC finding no projection: keep the p-curve's
+            continue
+        if (face.valueAt(u, v) - FreeCAD.Vector(*points[k])).Length < off[k]:
+            uv[k] = (u, v)
     out = np.empty((len(points), 3))
     for k, (u, v) in enumerate(uv):
         n = face.normalAt(float(u), float(v))

@@ -75,8 +75,9 @@ CASES = {
         "B-spline sphere with two poles, still in pass 4 at 119 s")),
     "bspline_revolution": Case(closed=False, **_slow(
         "SurfaceOfRevolution face, 44 s verifying pass 1")),
-    "bspline_extrusion": Case(closed=False, **_slow(
-        "SurfaceOfExtrusion face, about 50 s verifying each pass")),
+    # a grid graded along the profile, one element along the sweep (was a free mesh
+    # verified for about 50 s a pass, over 150 s in all)
+    "bspline_extrusion": Case(closed=False),
     "bezier_faces": Case(closed=False),
     "tiny_chamfer_box": Case(closed=True, solid=_self("tiny_chamfer_box")),
     "sliver_step": Case(closed=True, solid=_self("sliver_step")),

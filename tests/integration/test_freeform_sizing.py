@@ -166,3 +166,37 @@ def test_warm_started_feet_are_the_cold_feet(sheet):
     assert np.abs(d1 - d2).max() <= 1e-9 * size
     assert np.abs(a1 - a2).max() <= 1e-6
     assert np.allclose(r1, r2, rtol=1e-7)
+
+
+@pytest.mark.parametrize("as_bspline", [False, True])
+def test_extrusions_are_grids_graded_along_the_profile(as_bspline):
+    """models.bspline_extrusion (a SurfaceOfExtrusion of a wavy B-spline along a slanted
+    direction), as it is and as the degree-1 B-spline surface toNurbs makes of it: one
+    grid, one element along the sweep (every quad joins the two profile edges), nodes
+    along the profile closer where it is more curved, the defaults met (the free mesh of
+    the same face took over 150 s; the grid a few seconds)."""
+    from NagataWB.pipeline import convert
+    shape = models.bspline_extrusion()
+    if as_bspline:
+        shape = shape.toNurbs()
+    face = shape.Faces[0]
+    direction = sizing.extrusion_direction(face)
+    assert direction is not None
+    assert np.allclose(direction, np.array([0.2, 0.1, 1.0]) / math.sqrt(1.05), atol=1e-9)
+    result = convert(shape)
+    assert result.exit_code == 0, result.report["faces"]
+    f = result.report["faces"][0]
+    assert f["route"] == "grid" and f["counts"]["sweep"] == 1 and f["rule"].startswith("extrusion")
+    m = result.model
+    quads = m.blocks["quad"]["conn"]
+    assert len(quads) == f["patches"] and len(m.blocks["tri"]["conn"]) == 0
+    # the profile lies in z = 0, the other profile edge 20 mm along the sweep: every
+    # node on one of the two, every quad across
+    z = np.round(m.nodes[:, 2] / (20.0 * direction[2]), 9)
+    assert set(np.unique(z)) == {0.0, 1.0}
+    assert all(len(set(z[q])) == 2 for q in quads)
+    # graded: the profile spacing varies with the curvature
+    bottom = m.nodes[z == 0.0]
+    bottom = bottom[np.argsort(bottom[:, 0])]
+    steps = np.linalg.norm(np.diff(bottom, axis=0), axis=1)
+    assert steps.max() > 2.0 * steps.min()

@@ -242,9 +242,26 @@ def test_progress_names_every_face_verified_and_never_runs_back():
     assert fractions == sorted(fractions) and 0.0 <= fractions[0] and fractions[-1] == 1.0
 
 
+def test_time_limit_stops_refinement_and_reports_the_faces_that_miss():
+    """gmsh_t20_data.step needs several refinement passes at the defaults: with a time
+    limit the first pass already overruns, no second pass starts, the first pass's
+    faces that miss are reported failed (exit 1) and the report says why it stopped."""
+    path = os.path.join(SHARED_CAD, "gmsh_t20_data.step")
+    result = pipeline.convert(path, pipeline.Options(time_limit=1e-3))
+    tot = result.report["totals"]
+    assert tot["refine_passes"] == 0
+    assert tot["refinement_stopped"].startswith("time limit: pass 2 would end past")
+    assert result.exit_code == 1 and tot["faces_failed"] >= 1
+    missing = [f for f in result.report["faces"] if f["status"] == "failed"]
+    assert missing and all(f["patches"] > 0 for f in missing)
+    from NagataWB import report
+    assert "Refinement stopped: time limit" in report.to_markdown(result.report)
+
+
 def test_bad_options_are_refused_before_any_work():
     for bad in (dict(radial_percent=0.0), dict(normal_deg=-1.0), dict(distance=float("nan")),
-                dict(elements="hex"), dict(radial_percent=None, normal_deg=None)):
+                dict(elements="hex"), dict(radial_percent=None, normal_deg=None), dict(time_limit=0),
+                dict(time_limit=float("inf"))):
         with pytest.raises(InputError):
             pipeline.convert(models.cone_frustum(), pipeline.Options(**bad))
 

@@ -40,6 +40,7 @@ EXPECT = {
     "option_distance_nan": "error", "option_distance_inf": "error",
     "option_unknown_policy": "error", "option_unknown_format": "error",
     "option_max_patches_zero": "error",
+    "option_time_limit_negative": "error",
 }
 NAMES = tuple(EXPECT)
 # entries made from a Part.Shape (Entry.shape set): the document object can be given those
@@ -243,7 +244,8 @@ def generate(folder):
             ("distance_inf", ("--distance", "inf"), {"distance": float("inf")}, ("distance",)),
             ("unknown_policy", ("--elements", "hex"), {"elements": "hex"}, ("elements", "hex")),
             ("unknown_format", ("--formats", "json,stl"), {}, ("format", "stl")),
-            ("max_patches_zero", ("--max-patches", "0"), {"max_patches": 0}, ("max-patches",))):
+            ("max_patches_zero", ("--max-patches", "0"), {"max_patches": 0}, ("max-patches",)),
+            ("time_limit_negative", ("--time-limit", "-5"), {"time_limit": -5.0}, ("time-limit",))):
         add(Entry("option_" + name, j("good.step"), "error", words, args=args, options=options, shape=shape))
     assert tuple(out) == NAMES and all(e.expect == EXPECT[n] for n, e in out.items())
     assert all((e.shape is not None) == (n in SHAPE_ENTRIES) for n, e in out.items())
