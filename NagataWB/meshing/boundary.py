@@ -117,6 +117,9 @@ def face_loops(face, index_of, edge_ids, edge_params):
             edges = w.OrderedEdges
         except Exception as exc:        # a wire OCC cannot order
             raise BoundaryError("wire cannot be ordered (%s)" % str(exc).strip()) from None
+        if not edges:
+            # (a crack: OCC orders none of the wire's edges)
+            raise BoundaryError("a wire of %d edges that OCC cannot put in order" % len(w.Edges))
         sides = []
         for e in edges:
             ei = index_of(e)

@@ -211,7 +211,15 @@ def _occ_job(gmsh, job, workdir, scale):
     gmsh.model.mesh.generate(2)
     _, xyz, row = _all_nodes(gmsh)
     tri, quad = _elements(gmsh, surfaces, row)
-    out = {"node_xyz": xyz, "tri": tri, "quad": quad}
+    # the surface parameters gmsh meshed in, for its nodes inside the face (NaN elsewhere):
+    # OpenCASCADE's own (u, v) of the face, which the caller would otherwise project for
+    node_uv = np.full((len(xyz), 2), np.nan)
+    for s in surfaces:
+        tags, _, par = gmsh.model.mesh.getNodes(2, s, includeBoundary=False, returnParametricCoord=True)
+        tags, par = np.asarray(tags, dtype=np.int64), np.asarray(par, float)
+        if len(par) == 2 * len(tags):
+            node_uv[row[tags]] = par.reshape(-1, 2)
+    out = {"node_xyz": xyz, "tri": tri, "quad": quad, "node_uv": node_uv}
     for c in job["curves"]:
         nodes = _ordered_curve_nodes(gmsh, matched[c["edge"]], row, xyz)
         if len(nodes) != int(c["count"]) + 1:

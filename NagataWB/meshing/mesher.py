@@ -485,6 +485,8 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                 build.seconds[fi] = time.perf_counter() - t_face
             except (boundary.BoundaryError, MeshError) as exc:
                 attempts[fi].append(("grid", str(exc)))
+            except Exception as exc:       # a defect of ours on this face: its next route
+                attempts[fi].append(("grid", _internal(exc)))
 
     face_limit = min(float(timeout), FACE_TIMEOUT)
     alt_tried = {fi: 0 for fi in routes}
@@ -515,9 +517,15 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                     alg = ALT_ALGORITHMS[alt_tried[fi]]
                 else:
                     alg = int(algorithm)
-                jobs[fi] = (route, build.job(fi, route, alg, fp, counts, edge_ids, loops.get(fi)))
-            if not jobs:
+                try:
+                    jobs[fi] = (route, build.job(fi, route, alg, fp, counts, edge_ids, loops.get(fi)))
+                except Exception as exc:   # (a wire with no segments crashed here)
+                    attempts[fi].append((route, _internal(exc)))
+                    routes[fi].pop(0)
+            if not jobs and not any(fi not in done and routes[fi] for fi in routes):
                 break
+            if not jobs:
+                continue
             if runner is None:
                 try:
                     runner = _GmshRunner(shape, name, face_limit, poll, keep_dir, workers, report)
@@ -539,6 +547,8 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                         continue
                     except MeshError as exc:
                         data = str(exc)
+                    except Exception as exc:
+                        data = _internal(exc)
                 attempts[fi].append((route if route != "occ-alt" else "occ-alt%d" % job["algorithm"], data))
                 if isinstance(data, str) and "took more than" in data:
                     # gmsh that hangs on a face hangs on its other algorithms too: the
@@ -564,6 +574,11 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     result = build.result(done, failed, edge_ids, counts, topo)
     result.seconds = time.time() - t_start
     return result
+
+
+def _internal(exc):
+    """A route's unexpected exception as its reason (the face goes on to its next route)."""
+    return "internal error: %s: %s" % (type(exc).__name__, str(exc).strip())
 
 
 def _named(exc, name):
@@ -850,10 +865,17 @@ class _FaceBuilder:
         seg_len = np.linalg.norm(bxyz[segments[:, 1]] - bxyz[segments[:, 0]], axis=1)
         spacing = float(np.median(seg_len[seg_len > 0])) if (seg_len > 0).any() else 1e-3 * self.scale
         size = float(fp.get("size") or spacing)
-        pts, _ = face.tessellate(max(0.05 * size, self.tol))
-        pts = np.array([tuple(p) for p in pts]).reshape(-1, 3)
+        # (a deflection of a small share of a fine size on a large face asks OpenCASCADE
+        # for millions of points: the conversion of a 71-face bottle was killed, out of
+        # memory; 1e-4 of the face's size at the least)
+        pts, _ = face.tessellate(max(0.05 * size, self.tol, 1e-4 * face.BoundBox.DiagonalLength))
         s = face.Surface
-        uv = np.array([s.parameter(FreeCAD.Vector(*p)) for p in pts]).reshape(-1, 2)
+        # the triangulation's own (u, v) (projecting its points one by one onto a
+        # free-form surface took minutes on a face of the housing top)
+        uv = np.array(face.getUVNodes(), float).reshape(-1, 2)
+        if not len(uv):
+            pts = np.array([tuple(p) for p in pts]).reshape(-1, 3)
+            uv = np.array([s.parameter(FreeCAD.Vector(*p)) for p in pts]).reshape(-1, 2)
         lo, hi = buv.min(axis=0), buv.max(axis=0)
         for axis, periodic, period in ((0, s.isUPeriodic(), s.UPeriod() if s.isUPeriodic() else 0),
                                        (1, s.isVPeriodic(), s.VPeriod() if s.isVPeriodic() else 0)):
@@ -957,7 +979,21 @@ class _FaceBuilder:
         pts_ids = np.unique(np.concatenate([tri.ravel(), quad.ravel()]))
         pts = self.node_xyz(pts_ids)
         s = face.Surface
-        uv = np.array([s.parameter(FreeCAD.Vector(*p)) for p in pts]).reshape(-1, 2)
+        # gmsh's own (u, v) of its nodes where it gave them and they map back onto the
+        # node; the others (boundary nodes) projected (a projection costs about a
+        # millisecond on a B-spline surface: tens of seconds on a face of the housing top)
+        uv = np.full((len(pts), 2), np.nan)
+        given = data.get("node_uv")
+        if given is not None and len(given) == len(xyz):
+            rows = np.full(self.count, -1, np.int64)
+            rows[gid[used]] = np.flatnonzero(used)
+            uv = np.array(given, float)[rows[pts_ids]]
+            ok = np.isfinite(uv).all(axis=1)
+            back = np.array([tuple(face.valueAt(float(a), float(b))) for a, b in uv[ok]]).reshape(-1, 3)
+            far = np.linalg.norm(back - pts[ok], axis=1) > 10 * self.tol
+            uv[np.flatnonzero(ok)[far]] = np.nan
+        for k in np.flatnonzero(~np.isfinite(uv).all(axis=1)):
+            uv[k] = s.parameter(FreeCAD.Vector(*pts[k]))
         u0, u1, v0, v1 = face.ParameterRange
         if s.isUPeriodic():
             uv[:, 0] = u0 + np.mod(uv[:, 0] - u0 + 1e-12, s.UPeriod()) - 1e-12
