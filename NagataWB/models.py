@@ -473,6 +473,15 @@ def loose_faces_gap(gap=0.5):
     return _checked(Part.Compound(faces), "loose_faces_gap")
 
 
+def slit_plate(size=10.0, slit=4.0):
+    """A square face with a slit: an inner wire of one open edge (a crack), which
+    OpenCASCADE cannot put in order (gmsh's crack1.brep has such a face)."""
+    V, Part = _fc()
+    face = Part.makePlane(size, size)
+    cut = Part.makeLine(V(0.5 * (size - slit), 0.5 * size, 0), V(0.5 * (size + slit), 0.5 * size, 0))
+    return _checked(face.generalFuse([cut])[0], "slit_plate")
+
+
 DEGENERATE = {
     "sphere": sphere,
     "hemisphere": hemisphere,
@@ -487,4 +496,5 @@ DEGENERATE = {
     "sliver_step": sliver_step,
     "loose_faces_sewable": loose_faces_sewable,
     "loose_faces_gap": loose_faces_gap,
+    "slit_plate": slit_plate,
 }

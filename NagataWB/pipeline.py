@@ -411,7 +411,9 @@ class _Plan:
                                                     outline=True)
                 continue
             normals = [sizing.face_normals_at(self.shape.Faces[f - 1], self.infos[f - 1], pts) for f in faces]
-            worst = max(float(angle_deg(a, b).max()) for i, a in enumerate(normals) for b in normals[i + 1:])
+            # (NaN where a face has no normal: those points say nothing)
+            worst = max(float(np.nanmax(np.append(angle_deg(a, b), 0.0)))
+                        for i, a in enumerate(normals) for b in normals[i + 1:])
             if worst >= self.smooth_deg:
                 out[ei] = sizing.sharp_edge_request(self.shape.Edges[ei - 1], pts,
                                                     [self.infos[f - 1] for f in faces], self.options)

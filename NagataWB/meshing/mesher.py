@@ -889,11 +889,12 @@ class _FaceBuilder:
             keep = _inside(xy, bxy, segments)
             a, b = bxy[segments[:, 0]], bxy[segments[:, 1]]
             seg2 = np.linalg.norm(b - a, axis=1)
-            for k in range(0, len(xy), 2048):
-                p = xy[k:k + 2048, None, :]
+            step = max(1, 1_000_000 // max(len(segments), 1))     # memory: step x segments
+            for k in range(0, len(xy), step):
+                p = xy[k:k + step, None, :]
                 t = np.clip(np.einsum("psk,sk->ps", p - a[None], b - a) / np.maximum(seg2 ** 2, 1e-300), 0, 1)
                 d = np.linalg.norm(p - (a[None] + t[..., None] * (b - a)[None]), axis=2)
-                keep[k:k + 2048] &= (d > 0.5 * np.maximum(seg2, 1e-300)[None]).all(axis=1)
+                keep[k:k + step] &= (d > 0.5 * np.maximum(seg2, 1e-300)[None]).all(axis=1)
             xy, uv = xy[keep], uv[keep]
             if len(xy):       # OCC's points can be dense: no two closer than half the size
                 _, first_of = np.unique(np.round(xy / (0.5 * size)).astype(np.int64), axis=0,
@@ -1166,14 +1167,21 @@ def _check_stretch(fi, xyz, xy, tri, quad, most=10.0):
                         "its size on the face (laid across a period or a pole)" % (fi, worst))
 
 
-def _inside(points, loop_xy, segments):
-    """Even-odd test of points (P, 2) against the polygon(s) of the given segments."""
+def _inside(points, loop_xy, segments, cells=4_000_000):
+    """Even-odd test of points (P, 2) against the polygon(s) of the given segments, in
+    chunks of points of at most `cells` point-segment pairs (the whole P x S at once took
+    22 GB on a face of a bottle: the process was killed)."""
     a, b = loop_xy[segments[:, 0]], loop_xy[segments[:, 1]]
-    x, y = points[:, 0:1], points[:, 1:2]
-    crosses = (a[None, :, 1] > y) != (b[None, :, 1] > y)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        xs = a[None, :, 0] + (y - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / (b[None, :, 1] - a[None, :, 1])
-    return (crosses & (x < xs)).sum(axis=1) % 2 == 1
+    points = np.asarray(points, float).reshape(-1, 2)
+    out = np.zeros(len(points), bool)
+    step = max(1, cells // max(len(segments), 1))
+    for k in range(0, len(points), step):
+        x, y = points[k:k + step, 0:1], points[k:k + step, 1:2]
+        crosses = (a[None, :, 1] > y) != (b[None, :, 1] > y)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            xs = a[None, :, 0] + (y - a[None, :, 1]) * (b[None, :, 0] - a[None, :, 0]) / (b[None, :, 1] - a[None, :, 1])
+        out[k:k + step] = (crosses & (x < xs)).sum(axis=1) % 2 == 1
+    return out
 
 
 # ---------------------------------------------------------------- (u, v) and orientation

@@ -17,6 +17,8 @@ from core import rules
 from core.surfaces import Cone, Cylinder, Sphere, Torus
 
 EDGE_SAMPLES = 33
+CURVE_SAMPLES = 257            # curvature samples along a sharp edge (_largest_curvature)
+SPIKE_SHARE = 0.01             # its most curved share of the length not counted
 
 
 def _frame(axis):
@@ -148,10 +150,13 @@ def face_normals_at(face, info, points):
     if info.surface is not None:
         return info.surface.normal(points)
     import FreeCAD
-    out = np.empty((len(points), 3))
+    out = np.full((len(points), 3), np.nan)
     for k, p in enumerate(points):
-        u, v = face.Surface.parameter(FreeCAD.Vector(*p))
-        n = face.normalAt(u, v)
+        try:
+            u, v = face.Surface.parameter(FreeCAD.Vector(*p))
+            n = face.normalAt(u, v)
+        except Exception:     # "normal not defined" (a degenerate point): NaN, not a crash
+            continue
         out[k] = (n.x, n.y, n.z)
     return out
 
@@ -444,16 +449,27 @@ def refine_size_map(size_map, patch_centres, patch_ratio, order=3.0, max_factor=
     return out
 
 
-def _largest_curvature(edge):
-    """Largest curvature of an edge over EDGE_SAMPLES points (0 where undefined)."""
-    kappa = 0.0
-    t0, t1 = edge.FirstParameter, edge.LastParameter
-    for k in range(EDGE_SAMPLES):
+def _largest_curvature(edge, samples=CURVE_SAMPLES, spike=SPIKE_SHARE):
+    """The largest curvature of an edge but for its most curved `spike` share of the length
+    (0 where undefined): a kink or a spike of a B-spline edge (522 at one point of a
+    bottle's thread edge, 0.13 along the rest) must not set a uniform count for the whole
+    edge (it asked for 127 000 elements); refinement takes what the spike misses."""
+    t = np.linspace(edge.FirstParameter, edge.LastParameter, samples)
+    k = np.zeros(samples)
+    for i, x in enumerate(t):
         try:
-            kappa = max(kappa, abs(edge.curvatureAt(t0 + (t1 - t0) * k / (EDGE_SAMPLES - 1))))
+            k[i] = abs(edge.curvatureAt(float(x)))
         except Exception:  # OCC raises where the curvature is undefined (a cusp)
-            continue
-    return kappa
+            k[i] = 0.0
+    k[~np.isfinite(k)] = 0.0
+    pts = np.array([tuple(edge.valueAt(float(x))) for x in t])
+    ds = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    w = np.concatenate([[0.0], ds]) + np.concatenate([ds, [0.0]])     # length around each sample
+    if not w.sum() > 0:
+        return float(k.max())
+    order = np.argsort(k)
+    share = np.cumsum(w[order]) / w.sum()
+    return float(k[order][min(np.searchsorted(share, 1.0 - spike), samples - 1)])
 
 
 # ---------------------------------------------------------------- extrusions

@@ -50,9 +50,28 @@ def face_node_normals(face, info, points, uv):
             uv[k] = (u, v)
     out = np.empty((len(points), 3))
     for k, (u, v) in enumerate(uv):
-        n = face.normalAt(float(u), float(v))
-        out[k] = (n.x, n.y, n.z)
+        out[k] = _normal_near(face, float(u), float(v))
     return _unit(out)
+
+
+def _normal_near(face, u, v):
+    """face.normalAt(u, v); where OCC defines none (a pole of a free-form face: "normal
+    not defined"), the normal's limit, taken a little way towards the middle of the
+    face's parameter range."""
+    try:
+        n = face.normalAt(u, v)
+        return (n.x, n.y, n.z)
+    except Exception:
+        pass
+    u0, u1, v0, v1 = face.ParameterRange
+    mu, mv = 0.5 * (u0 + u1), 0.5 * (v0 + v1)
+    for step in (1e-7, 1e-5, 1e-3):
+        try:
+            n = face.normalAt(u + step * (mu - u), v + step * (mv - v))
+            return (n.x, n.y, n.z)
+        except Exception:
+            continue
+    raise ValueError("no normal at or near (%g, %g) of the face" % (u, v))
 
 
 def _apex_fix(surface, nodes, conn, normals, size):

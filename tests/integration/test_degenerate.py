@@ -84,6 +84,9 @@ CASES = {
     # sewing rebuilds the chamfered cylinder (the top moved by 1e-6 of its size)
     "loose_faces_sewable": Case(closed=True, solid=models.chamfered_cylinder),
     "loose_faces_gap": Case(closed=False),
+    # a wire OCC cannot order crashed the whole input (exit 3); now that face's
+    # parameter-plane routes are skipped and gmsh meshes it
+    "slit_plate": Case(closed=False),
 }
 # converted once more with --elements quad: the faces where quads meet a pole or apex
 QUAD_CASES = {

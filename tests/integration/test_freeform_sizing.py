@@ -200,3 +200,24 @@ def test_extrusions_are_grids_graded_along_the_profile(as_bspline):
     bottom = bottom[np.argsort(bottom[:, 0])]
     steps = np.linalg.norm(np.diff(bottom, axis=0), axis=1)
     assert steps.max() > 2.0 * steps.min()
+
+
+def test_a_curvature_spike_does_not_size_a_whole_sharp_edge():
+    """A straight 100 mm B-spline edge with a 0.3 mm bump (curvature 10 there, none
+    elsewhere): the spike must not set a uniform count for the whole edge (a bottle's
+    thread edge asked for 127 000 elements by its largest sampled curvature, 522 at one
+    point); the curvature of a real curved stretch still counts."""
+    from FreeCAD import Vector as V
+    xs = list(range(0, 50, 5)) + [49.9, 50.0, 50.1] + list(range(55, 101, 5))
+    curve = Part.BSplineCurve()
+    curve.buildFromPoles([V(x, 0.05 if x == 50.0 else 0.0, 0) for x in xs], False, 3)
+    spiky = curve.toShape()
+    t = np.linspace(spiky.FirstParameter, spiky.LastParameter, 20001)
+    assert max(abs(spiky.curvatureAt(float(x))) for x in t) > 5.0
+    assert sizing._largest_curvature(spiky) < 0.1
+    options = Options()
+    n = sizing.sharp_edge_request(spiky, sizing.edge_points(spiky), [], options)
+    assert n < 20
+    arc = Part.makeCircle(10.0, V(0, 0, 0), V(0, 0, 1), 0, 90)
+    arc_bs = arc.Curve.toBSpline(arc.FirstParameter, arc.LastParameter).toShape()
+    assert sizing._largest_curvature(arc_bs) == pytest.approx(0.1, rel=1e-3)
