@@ -16,14 +16,15 @@ come in steps (6, 15, 28, 45, 66, 91, 120, 153 ... triangles).  The seed's five 
 (2, 8, 12, 24, 30 elements, l/r = 1, 0.518, 0.384, 0.262, 0.248) covered a smaller part of
 the sphere, so they are matched here by their l/r, the quantity the sphere study sizes by:
 TOOLS maps each seed mesh to the normal tolerance whose mesh has the nearest largest edge
-l/r.  The block is a structured C3D8 mesh (numpy, O-grid: a square core under the contact,
+l/r.  The block is a structured hexahedral mesh (C3D8I; numpy, O-grid: a square core under the contact,
 a graded ring out to the cylinder, layers graded in depth), node-to-surface contact with
 the block's top nodes as slaves, linear pressure-overclosure penalty.  The force is the
 total z reaction of the block's bottom nodes; the depth the tool reference node's z
 displacement, both from the .dat file, at every increment.
 
 Hertz is a half-space solution; the seed's block (3 mm radius, 3.045 mm high, a/h = 0.15)
-is measurably stiffer, so the full run also presses mesh 5 into a large block (30 mm by
+is measurably stiffer (layer_factor: a layer that thick on a frictionless base takes 12 %
+more force at 0.04 mm), so the full run also presses mesh 5 into a large block (30 mm by
 30 mm, same mesh under the contact) that stands in for the half-space, and measures every
 tool's error also against the finest Nagata tool on the seed's block (REFERENCE), the way
 the seed compared its tool models with a reference model.
@@ -76,6 +77,10 @@ FULL_RUNS = [(name, "seed", BOTH) for name in ("mesh1", "mesh2", "mesh3", "mesh4
 REFERENCE = ("mesh5", "nagata")
 QUICK_RUNS = [("mesh5/large", "large", BOTH)]
 INCREMENTS = 5          # equal depth increments up to DEPTH (ccx may cut them back)
+# the block's elements: incompatible modes (ccx's C3D8I) take the bending under the contact
+# that full-integration C3D8 locks against (C3D8: 3.5 % over Hertz on the large block,
+# C3D8I: 2.0 %; a finer core, 0.033 mm, changed the seed block's force by 0.04 %)
+BLOCK_ELEMENT = "C3D8I"
 CONTACT_RADIUS = math.sqrt(RADIUS * DEPTH)   # Hertz a at the final depth, 0.447 mm
 
 
@@ -83,6 +88,21 @@ def hertz_quarter(depth):
     """Hertz force of a rigid sphere on an elastic half-space, a quarter of it [N]."""
     e_star = E_BLOCK / (1.0 - NU_BLOCK ** 2)
     return 0.25 * 4.0 / 3.0 * e_star * math.sqrt(RADIUS) * np.asarray(depth, float) ** 1.5
+
+
+def layer_factor(depth, height, nu=NU_BLOCK):
+    """Force of a rigid sphere on an elastic layer of thickness `height` resting on a
+    frictionless rigid base, over Hertz's: the series of Dimitriadis et al. (2002, Biophys.
+    J. 82, eq. 13, "not bonded"), in chi = sqrt(R d) / height, valid for chi up to about
+    one.  The layer is laterally unbounded; the seed's block, with its free side at 3 mm,
+    is a little softer.  1.124 for the seed's block at 0.04 mm."""
+    chi = np.sqrt(RADIUS * np.asarray(depth, float)) / height
+    a = -0.347 * (3.0 - 2.0 * nu) / (1.0 - nu)
+    b = 0.056 * (5.0 - 2.0 * nu) / (1.0 - nu)
+    pi = math.pi
+    return (1.0 - 2.0 * a / pi * chi + 4.0 * a * a / pi ** 2 * chi ** 2
+            - 8.0 / pi ** 3 * (a ** 3 + 4.0 * pi ** 2 * b / 15.0) * chi ** 3
+            + 16.0 * a / pi ** 4 * (a ** 3 + 3.0 * pi ** 2 * b / 5.0) * chi ** 4)
 
 
 # ------------------------------------------------------------------ the block mesh
@@ -211,7 +231,7 @@ def job_text(tool_file, nodes, hexes, first_node, first_element, penalty):
         "*HEADING\nNagata workbench: spherical indentation, quarter model\n",
         "*INCLUDE, INPUT=%s\n" % tool_file,
         "*NODE, NSET=BLOCK_NODES\n", xyz,
-        "*ELEMENT, TYPE=C3D8, ELSET=BLOCK\n", elements,
+        "*ELEMENT, TYPE=%s, ELSET=BLOCK\n" % BLOCK_ELEMENT, elements,
         "*NSET, NSET=XSYM\n", _id_lines(ids[np.abs(nodes[:, 0]) < tol]),
         "*NSET, NSET=YSYM\n", _id_lines(ids[np.abs(nodes[:, 1]) < tol]),
         "*NSET, NSET=BOTTOM\n", _id_lines(ids[np.abs(nodes[:, 2] - nodes[:, 2].min()) < tol]),
@@ -315,8 +335,8 @@ def markdown(doc):
              doc["ccx"], RADIUS, DEPTH, E_BLOCK, NU_BLOCK, doc["penalty_MPa_per_mm"], doc["tool_thickness_mm"]),
          "Hertz (quarter model) at %g mm: %.2f N." % (DEPTH, float(hertz_quarter(DEPTH))), ""]
     for key, b in doc["blocks"].items():
-        L.append("- block `%s`: radius %g mm, height %g mm, %d C3D8 elements, %d nodes, %.3f mm under the contact"
-                 % (key, b["radius"], b["height"], b["elements"], b["nodes"], b["h"]))
+        L.append("- block `%s`: radius %g mm, height %g mm, %d %s elements, %d nodes, %.3f mm under the contact"
+                 % (key, b["radius"], b["height"], b["elements"], b.get("element", "C3D8"), b["nodes"], b["h"]))
     ref = _reference(doc)
     seed_rows = [(n, t) for n, t in doc["tools"].items() if t["block"] == "seed"]
     if seed_rows:
@@ -324,17 +344,19 @@ def markdown(doc):
               "reference (the finest Nagata tool, %s, on the same block):" % (
                   seed_block["radius"], seed_block["height"], DEPTH, REFERENCE[0]), "",
               "| tool | seed mesh: elements, l/r | normal tol ° | elements | max l/r | tip edge l/r "
-              "| Nagata F N | vs Hertz % | vs reference % | flat F N | vs Hertz % | vs reference % | ccx s (Nagata, flat) |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+              "| Nagata F N | vs Hertz % | vs layer % | vs reference % | flat F N | vs Hertz % | vs layer % "
+              "| vs reference % | ccx s (Nagata, flat) |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
         for name, t in seed_rows:
             cells = []
             for model in ("nagata", "flat"):
                 r = t["runs"].get(model)
                 if r is None:
-                    cells += ["-"] * 3
+                    cells += ["-"] * 4
                     continue
                 f, d = r["force_N"][-1], r["depth_mm"][-1]
-                cells += ["%.2f" % f, "%+.1f" % _error(f, d),
+                layer = float(hertz_quarter(d) * layer_factor(d, seed_block["height"]))
+                cells += ["%.2f" % f, "%+.1f" % _error(f, d), "%+.1f" % _error(f, d, layer),
                           "%+.2f" % _error(f, d, ref["force_N"][-1]) if ref else "-"]
             secs = ", ".join("%.0f" % t["runs"][m]["seconds"] if m in t["runs"] else "-" for m in ("nagata", "flat"))
             seed = "%d, %.3f" % (t["seed_elements"], t["seed_l_over_r"]) if t["seed_elements"] else "-"
@@ -350,6 +372,10 @@ def markdown(doc):
                 L.append("| %s | %s | %d | %s | %.2f | %+.1f | %.0f |" % (
                     name, t["block"], t["elements"], model, r["force_N"][-1],
                     _error(r["force_N"][-1], r["depth_mm"][-1]), r["seconds"]))
+    L += ["", "vs layer: against Hertz times layer_factor, the force on a laterally unbounded layer of the "
+          "block's height on a frictionless base (Dimitriadis et al. 2002; %.3f for the seed block at %g mm): "
+          "the part of the departure from Hertz that is the block's thickness, not the tool." % (
+              float(layer_factor(DEPTH, seed_block["height"])), DEPTH)]
     L += ["", "Force against depth (N, quarter model; error against Hertz in brackets):", ""]
     for name, t in doc["tools"].items():
         for model, r in t["runs"].items():
@@ -367,6 +393,8 @@ def plot(doc, path):
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.6))
     d = np.linspace(0.0, DEPTH, 100)
     axes[0].plot(d, hertz_quarter(d), "k-", lw=1.5, label="Hertz (quarter)")
+    axes[0].plot(d, hertz_quarter(d) * layer_factor(d, BLOCKS["seed"]["height"]), "k:", lw=1.2,
+                 label="Hertz x layer factor (seed block's height)")
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     for k, (name, t) in enumerate(doc["tools"].items()):
         for model, style in (("nagata", "o-"), ("flat", "s--")):
@@ -432,7 +460,8 @@ def main(argv=None):
     work = args.keep or tempfile.mkdtemp(prefix="indentation-")
     doc = {"ccx": _ccx_version(), "quick": bool(args.quick), "penalty_MPa_per_mm": args.penalty,
            "tool_thickness_mm": args.thickness, "tools": {},
-           "blocks": {k: dict(BLOCKS[k], nodes=len(b[0]), elements=len(b[1]), h=0.6 / 12) for k, b in blocks.items()}}
+           "blocks": {k: dict(BLOCKS[k], nodes=len(b[0]), elements=len(b[1]), h=0.6 / 12, element=BLOCK_ELEMENT)
+                      for k, b in blocks.items()}}
     rows, models = [], {}
     try:
         for name, block_key, models_run in runs:

@@ -68,3 +68,16 @@ def test_force_increases_with_depth(quick_run, model):
     assert all(b > a for a, b in zip(depths, depths[1:]))
     assert forces[0] > 0
     assert all(b > a for a, b in zip(forces, forces[1:])), pts
+
+
+def test_layer_factor_tends_to_hertz_and_grows_with_contact_over_thickness():
+    import sys
+    sys.path.insert(0, os.path.join(ROOT, "bench"))
+    import indentation
+    assert indentation.layer_factor(0.04, 1e6) == pytest.approx(1.0, abs=1e-6)
+    # first order: 1 - 2 alpha / pi chi, alpha = -0.347 (3 - 2 nu) / (1 - nu)
+    chi = 1e-4
+    slope = 2 * 0.347 * (3 - 2 * NU) / (1 - NU) / math.pi
+    assert indentation.layer_factor(chi ** 2 / R, 1.0) == pytest.approx(1 + slope * chi, rel=1e-7)
+    seed = [indentation.layer_factor(d, 3.045) for d in (0.008, 0.02, 0.04)]
+    assert seed == sorted(seed) and 1.05 < seed[0] and seed[-1] < 1.15
