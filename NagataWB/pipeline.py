@@ -130,8 +130,11 @@ def convert(source, options=None, name=None):
     timer.lap("size")
     model = None
     refinement_stopped = None
+    last_seconds = last_estimate = None
+    refinement_run = None      # plan.refinement of the last pass run (reported if the next stops)
     for refine_pass in range(options.refine_passes + 1):
         pass_start = time.perf_counter()
+        kept = (dict(plan.estimates), dict(plan.count_sources))
         try:
             face_plans, edge_counts = plan.mesh_plan()
         except CapExceeded as exc:
@@ -140,7 +143,22 @@ def convert(source, options=None, name=None):
             # refining further would pass the cap: keep the last pass, its failing faces
             # reported as such (exit 1), not a refusal of a readable shape
             refinement_stopped = str(exc)
+            plan.estimates, plan.count_sources = kept
+            plan.refinement, plan.passes = refinement_run, plan.passes - 1
             break
+        estimate = sum(plan.estimates.values())
+        if model is not None and options.time_limit is not None:
+            # the pass takes about as long as the last one, times the growth of the
+            # patches it plans (fusee's third pass planned 7 times the second's)
+            foreseen = last_seconds * max(1.0, estimate / max(last_estimate, 1))
+            if pass_start - t_start + foreseen > options.time_limit:
+                refinement_stopped = ("time limit: pass %d would end past %.0f s (--time-limit); "
+                                      "the faces that miss are those of pass %d"
+                                      % (refine_pass + 1, options.time_limit, refine_pass))
+                plan.estimates, plan.count_sources = kept
+                plan.refinement, plan.passes = refinement_run, plan.passes - 1
+                break
+        last_estimate = estimate
         # each pass takes half of what is left of the bar, so it never runs backwards
         lo, hi = 1.0 - 0.9 * 0.5 ** refine_pass, 1.0 - 0.9 * 0.5 ** (refine_pass + 1)
         _progress(options, "%s: meshing (pass %d)" % (name, refine_pass + 1), lo)
@@ -160,13 +178,15 @@ def convert(source, options=None, name=None):
         if not failing or refine_pass == options.refine_passes:
             break
         now = time.perf_counter()
-        if options.time_limit is not None and 2 * now - pass_start - t_start > options.time_limit:
-            # the next pass takes about as long as this one (a refined pass meshes and
-            # verifies more, rarely much more): started only if it ends in time
+        last_seconds = now - pass_start
+        if options.time_limit is not None and now - t_start + last_seconds > options.time_limit:
+            # the next pass takes at least about as long as this one: started only if it
+            # can end in time (checked again with its planned patches, above)
             refinement_stopped = ("time limit: pass %d would end past %.0f s (--time-limit); "
                                   "the faces that miss are those of pass %d"
                                   % (refine_pass + 2, options.time_limit, refine_pass + 1))
             break
+        refinement_run = dict(plan.refinement)
         plan.refine(failing)
     gap, boundary, nonmanifold = verify.edge_gaps(model)
     bad_orient, worst_orient = verify.orientation_errors(model)
@@ -900,6 +920,11 @@ class _Plan:
                 # less than the steps shrank (an error that is not the mesh's: counts
                 # doubling each pass for 1 % of gain blew fusee's cylinder 79 up to
                 # 341 916 patches): stop refining
+                self.frozen.add(fi)
+            if folded and fi in self.extrusions:
+                # a fold on an extrusion's grid is the file's (edges far off the face, as
+                # at gmsh_mesh_T106_V3's trailing edge): refining only crowds the faces
+                # beside it, whose meshes then fold too
                 self.frozen.add(fi)
             if fi in self.frozen:
                 continue

@@ -542,7 +542,9 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                             fm = build.from_occ(fi, data, edge_ids, face_plans.get(fi, {}))
                         fm.route = route if route != "occ-alt" else "occ-alt%d" % job["algorithm"]
                         if fi not in cusp_faces:
-                            build.check_slivers(fi, fm, candidates)
+                            # (a graded plan is a plane's: pipeline.mesh_plan)
+                            build.check_slivers(fi, fm, candidates,
+                                                plane=bool(face_plans.get(fi, {}).get("grading")))
                         done[fi] = fm
                         continue
                     except MeshError as exc:
@@ -1011,11 +1013,12 @@ class _FaceBuilder:
         return self._finish(fi, tri, quad, tri_uv, quad_uv, node_uv, structured=False,
                             quads=bool(fp.get("quads", False)), strict=False)
 
-    def check_slivers(self, fi, fm, candidates):
+    def check_slivers(self, fi, fm, candidates, plane=False):
         """A curved face's triangles below SLIVER_DEG have an uncontrolled normal error
         (the Nagata patch of a sliver bulges): try the next route, keeping this mesh in
-        case no route does better.  Planes are exact with any element."""
-        if type(self.shape.Faces[fi - 1].Surface).__name__ == "Plane":
+        case no route does better.  Planes are exact with any element (plane: the face
+        is one, also when its surface is a B-spline the caller recognised as a plane)."""
+        if plane or type(self.shape.Faces[fi - 1].Surface).__name__ == "Plane":
             return
         pts = self.node_xyz(slice(None))
         tri = np.concatenate([fm.tri, fm.quad[fm.quad[:, 0] == fm.quad[:, 3]][:, :3]]) \

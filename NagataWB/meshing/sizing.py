@@ -565,7 +565,16 @@ def profile_spacing(length, t, k, options, refinement=1.0, floor=0.0):
     # profile (an inflection, the end of a leading-edge circle) a quadratic element misses
     # by |dk/ds| l^2, not by the circle law (measured on models.bspline_extrusion:
     # 0.19 deg at its inflections at the circle law's lengths)
-    gradient = np.abs(np.gradient(k, s)) if len(s) > 1 else None
+    gradient = None
+    if len(s) > 1:
+        # the change of curvature an element of the circle law's length sees, over that
+        # length (a jump of curvature where a leading-edge circle meets the rest of a
+        # blade profile is no infinite gradient: its error is that of the jump)
+        h0 = freeform_sizes(k, options, length, element="quad") * FREE_EDGE_EXCESS
+        half = 0.5 * np.nan_to_num(h0, nan=length, posinf=length)
+        ahead = np.interp(np.minimum(s + half, s[-1]), s, k)
+        behind = np.interp(np.maximum(s - half, s[0]), s, k)
+        gradient = np.abs(ahead - behind) / np.maximum(np.minimum(s + half, s[-1]) - np.maximum(s - half, s[0]), 1e-300)
     h = freeform_sizes(k, options, length, element="quad", gradient=gradient) * FREE_EDGE_EXCESS
     h = np.nan_to_num(h, nan=length, posinf=length) / max(refinement, 1e-300)
     h = np.clip(h, max(floor, 1e-12 * length), length)
