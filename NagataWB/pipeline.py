@@ -335,7 +335,7 @@ class _Plan:
         self.extrusions = self._extrusions()
         self.profile_edges = {ei for ext in self.extrusions.values() for ei in ext["profiles"]}
         self.sweep_edges = {ei for ext in self.extrusions.values() for ei in ext["generators"]}
-        self.profiles = {}       # (edge, refinement) -> profile_spacing of a profile edge
+        self.profiles = {}       # (face, refinement) -> {profile edge: its spacing profile}
         self.size_maps = {fi: None for fi, info in enumerate(infos, start=1)
                           if info.surface is None and fi not in self.extrusions}
         self.unstructured |= set(self.size_maps)

@@ -15,6 +15,7 @@ recompute.  A failed recompute leaves the object Invalid with the cause in Statu
 the report view; an unmet tolerance is a result, flagged in Status and as a warning.
 """
 import json
+import math
 import os
 import tempfile
 
@@ -90,6 +91,9 @@ INPUTS = [
      "Refuse work that would need more patches than this"),
     ("RefinePasses", "App::PropertyInteger", "Mesh",
      "Re-meshing passes for faces that miss the tolerance after the first mesh (0 = none)"),
+    ("TimeLimit", "App::PropertyFloat", "Mesh",
+     "Start no re-meshing pass that would end more than this many seconds after the start; "
+     "the faces still missing are reported (0 = no limit)"),
 ]
 OUTPUTS = [
     ("Status", "App::PropertyString", "Result",
@@ -136,6 +140,8 @@ class ContactSurface:
                     obj.MaxPatches = 2_000_000
                 elif name == "RefinePasses":
                     obj.RefinePasses = 3
+                elif name == "TimeLimit":
+                    obj.TimeLimit = 240.0
         for name, ptype, group, tip in OUTPUTS:
             if name not in present:
                 obj.addProperty(ptype, name, group, tip, PROP_READONLY | PROP_OUTPUT)
@@ -388,9 +394,14 @@ def options_from(obj, progress=None, cancel=None):
         raise InputError("%s.MaxPatches: must be positive, got %d" % (obj.Label, obj.MaxPatches))
     if obj.RefinePasses < 0:
         raise InputError("%s.RefinePasses: must not be negative, got %d" % (obj.Label, obj.RefinePasses))
+    # (a document saved before the property existed: the pipeline's default)
+    limit = float(getattr(obj, "TimeLimit", 240.0))
+    if not math.isfinite(limit) or limit < 0:
+        raise InputError("%s.TimeLimit: must be 0 (no limit) or a positive number of seconds, "
+                         "got %g" % (obj.Label, limit))
     return Options(radial_percent=radial, normal_deg=normal, distance=distance,
                    elements=str(obj.ElementPolicy), flip=bool(obj.Flip), max_patches=int(obj.MaxPatches),
-                   refine_passes=int(obj.RefinePasses),
+                   refine_passes=int(obj.RefinePasses), time_limit=limit or None,
                    progress=progress, cancel=cancel)
 
 

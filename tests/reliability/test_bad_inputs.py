@@ -164,6 +164,8 @@ def _gui_settings(name, entry):
     if "max_patches" in o:
         props["MaxPatches"] = o["max_patches"]
         props["RadialPercent"], props["NormalDeg"] = 0.02, 0.1
+    if "time_limit" in o:
+        props["TimeLimit"] = o["time_limit"]
     return props
 
 
@@ -198,7 +200,10 @@ def test_document_object_error_states(corpus, tmp_path):
             assert "\n" not in obj.Status
             for word in entry.words:
                 if not word.endswith((".step", ".brep", ".igs")) and word != "max-patches":
-                    assert word.lower() in obj.Status.lower(), (name, word, obj.Status)
+                    # (the property's name for an option's: time-limit is TimeLimit)
+                    status = obj.Status.lower()
+                    assert word.lower() in status or word.lower().replace("-", "") in status, \
+                        (name, word, obj.Status)
             assert obj.PatchCount == 0 and nf.contact_model(obj) is None
         # the document is whole: it saves, reopens and still holds every object
         path = str(tmp_path / "bad.FCStd")
