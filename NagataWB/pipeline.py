@@ -143,8 +143,7 @@ def convert(source, options=None, name=None):
             # refining further would pass the cap: keep the last pass, its failing faces
             # reported as such (exit 1), not a refusal of a readable shape
             refinement_stopped = str(exc)
-            plan.estimates, plan.count_sources = kept
-            plan.refinement, plan.passes = refinement_run, plan.passes - 1
+            plan.keep_last_pass(kept, refinement_run)
             break
         estimate = sum(plan.estimates.values())
         if model is not None and options.time_limit is not None:
@@ -152,11 +151,8 @@ def convert(source, options=None, name=None):
             # patches it plans (fusee's third pass planned 7 times the second's)
             foreseen = last_seconds * max(1.0, estimate / max(last_estimate, 1))
             if pass_start - t_start + foreseen > options.time_limit:
-                refinement_stopped = ("time limit: pass %d would end past %.0f s (--time-limit); "
-                                      "the faces that miss are those of pass %d"
-                                      % (refine_pass + 1, options.time_limit, refine_pass))
-                plan.estimates, plan.count_sources = kept
-                plan.refinement, plan.passes = refinement_run, plan.passes - 1
+                refinement_stopped = _time_limit_stop(refine_pass + 1, options)
+                plan.keep_last_pass(kept, refinement_run)
                 break
         last_estimate = estimate
         # each pass takes half of what is left of the bar, so it never runs backwards
@@ -182,9 +178,7 @@ def convert(source, options=None, name=None):
         if options.time_limit is not None and now - t_start + last_seconds > options.time_limit:
             # the next pass takes at least about as long as this one: started only if it
             # can end in time (checked again with its planned patches, above)
-            refinement_stopped = ("time limit: pass %d would end past %.0f s (--time-limit); "
-                                  "the faces that miss are those of pass %d"
-                                  % (refine_pass + 2, options.time_limit, refine_pass + 1))
+            refinement_stopped = _time_limit_stop(refine_pass + 2, options)
             break
         refinement_run = dict(plan.refinement)
         plan.refine(failing)
@@ -221,6 +215,12 @@ def convert(source, options=None, name=None):
                            slowest_faces=_slowest(faces, face_seconds), face_seconds=face_seconds)
     _progress(options, "%s: done" % name, 1.0)
     return Result(model=model, report=rep, exit_code=0 if not failed else 1, timings=timer.timings)
+
+
+def _time_limit_stop(pass_number, options):
+    """Why refinement stopped before pass `pass_number` (1-based) for the time limit."""
+    return ("time limit: pass %d would end past %.0f s (--time-limit); the faces that miss are "
+            "those of pass %d" % (pass_number, options.time_limit, pass_number - 1))
 
 
 def _element_quality(model):
@@ -896,6 +896,12 @@ class _Plan:
                 failing[fi] = ratio
         return failing
 
+    def keep_last_pass(self, kept, refinement_run):
+        """A planned pass is not run: back to the last run pass's estimates, count
+        sources and refinement (the report describes the patches written)."""
+        self.estimates, self.count_sources = kept
+        self.refinement, self.passes = refinement_run, self.passes - 1
+
     def refine(self, failing):
         """Smaller steps on failing faces: errors fall like step^3 (normal) to step^4 (radial),
         so a factor of ratio^(1/3), between 1.25 and 2, reaches the tolerance in a pass or two."""
@@ -907,7 +913,7 @@ class _Plan:
             folded = normal is not None and normal > FOLD_DEG
             # (a fold is re-meshed freely first; one that stays after that, or on an
             # extrusion's grid, is the file's, and refining does not unfold it)
-            may_freeze = not folded or fi in self.fallbacks or fi in self.extrusions
+            may_freeze = not folded or fi in self.fallbacks
             if len(past) >= 2 and fi in self.factors:
                 # the order of convergence the last refinement showed
                 self.orders.setdefault(fi, []).append(
@@ -935,10 +941,8 @@ class _Plan:
                 floor = sizing.MIN_SIZE_FRACTION * self.shape.Faces[fi - 1].BoundBox.DiagonalLength
                 self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres, ratios, min_size=floor)
                 continue
-            if folded and fi not in self.fallbacks and fi not in self.extrusions:
-                # (an extrusion's grid is its right mesh: a fold there is the file's, edges
-                # far off the face, and a free mesh would only spread it)
-                # a folded grid (a squashed corner of a three-sided face, slivers along a
+            if folded and fi not in self.fallbacks:
+                # (not an extrusion's: frozen above) a folded grid (a squashed corner of a three-sided face, slivers along a
                 # long curved side) does not unfold by refining it: mesh the face freely,
                 # no coarser than its curved boundary (see mesh_plan)
                 self.unstructured.add(fi)
@@ -950,8 +954,7 @@ class _Plan:
             if len(past) >= 2 and fi in self.factors:
                 # the order the face showed in its last refinement (a cusp corner converges
                 # only linearly), between 1 and 3
-                seen = math.log(max(past[-2] / ratio, 1.0)) / math.log(self.factors[fi])
-                order = min(3.0, max(1.0, seen))
+                order = min(3.0, max(1.0, self.orders[fi][-1]))
             factor = min(2.0, max(1.25, ratio ** (1.0 / order)))
             self.factors[fi] = factor
             self.refinement[fi] *= factor

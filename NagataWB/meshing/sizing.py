@@ -449,19 +449,25 @@ def refine_size_map(size_map, patch_centres, patch_ratio, order=3.0, max_factor=
     return out
 
 
+def _curvatures(edge, params):
+    """|curvature| of an edge at its parameters, 0 where OCC defines none (a cusp)."""
+    k = np.zeros(len(params))
+    for i, x in enumerate(params):
+        try:
+            k[i] = abs(edge.curvatureAt(float(x)))
+        except Exception:  # OCC raises where the curvature is undefined
+            k[i] = 0.0
+    k[~np.isfinite(k)] = 0.0
+    return k
+
+
 def _largest_curvature(edge, samples=CURVE_SAMPLES, spike=SPIKE_SHARE):
     """The largest curvature of an edge but for its most curved `spike` share of the length
     (0 where undefined): a kink or a spike of a B-spline edge (522 at one point of a
     bottle's thread edge, 0.13 along the rest) must not set a uniform count for the whole
     edge (it asked for 127 000 elements); refinement takes what the spike misses."""
     t = np.linspace(edge.FirstParameter, edge.LastParameter, samples)
-    k = np.zeros(samples)
-    for i, x in enumerate(t):
-        try:
-            k[i] = abs(edge.curvatureAt(float(x)))
-        except Exception:  # OCC raises where the curvature is undefined (a cusp)
-            k[i] = 0.0
-    k[~np.isfinite(k)] = 0.0
+    k = _curvatures(edge, t)
     pts = np.array([tuple(edge.valueAt(float(x))) for x in t])
     ds = np.linalg.norm(np.diff(pts, axis=0), axis=1)
     w = np.concatenate([[0.0], ds]) + np.concatenate([ds, [0.0]])     # length around each sample
@@ -543,13 +549,7 @@ def profile_curvature(edge, samples=PROFILE_SAMPLES):
     (a leading edge) is not stepped over."""
     length = float(edge.Length)
     t = np.linspace(0.0, 1.0, samples)
-    k = np.zeros(samples)
-    for i, x in enumerate(t):
-        try:
-            k[i] = abs(edge.curvatureAt(edge.getParameterByLength(float(x) * length)))
-        except Exception:  # OCC raises where the curvature is undefined
-            k[i] = 0.0
-    k[~np.isfinite(k)] = 0.0
+    k = _curvatures(edge, [edge.getParameterByLength(float(x) * length) for x in t])
     return t, np.maximum(k, np.maximum(np.concatenate([k[1:], k[-1:]]), np.concatenate([k[:1], k[:-1]])))
 
 
@@ -572,9 +572,8 @@ def profile_spacing(length, t, k, options, refinement=1.0, floor=0.0):
         # blade profile is no infinite gradient: its error is that of the jump)
         h0 = freeform_sizes(k, options, length, element="quad") * FREE_EDGE_EXCESS
         half = 0.5 * np.nan_to_num(h0, nan=length, posinf=length)
-        ahead = np.interp(np.minimum(s + half, s[-1]), s, k)
-        behind = np.interp(np.maximum(s - half, s[0]), s, k)
-        gradient = np.abs(ahead - behind) / np.maximum(np.minimum(s + half, s[-1]) - np.maximum(s - half, s[0]), 1e-300)
+        ahead, behind = np.minimum(s + half, s[-1]), np.maximum(s - half, s[0])
+        gradient = np.abs(np.interp(ahead, s, k) - np.interp(behind, s, k)) / np.maximum(ahead - behind, 1e-300)
     h = freeform_sizes(k, options, length, element="quad", gradient=gradient) * FREE_EDGE_EXCESS
     h = np.nan_to_num(h, nan=length, posinf=length) / max(refinement, 1e-300)
     h = np.clip(h, max(floor, 1e-12 * length), length)
