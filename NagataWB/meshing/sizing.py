@@ -334,6 +334,15 @@ def freeform_size_map(face, info, options, n=MAP_GRID):
     # the whole parameter box is evaluated (the surface exists beyond the trimming): the
     # curvature gradient by differences along its grid lines
     x, k = face_curvatures(face, us, vs)
+    size = face.BoundBox.DiagonalLength
+    # a spike of curvature far above the rest of the face (a corner where a blend's pole
+    # row nearly collapses: 11 390 against a median of 1.04 on a 2 mm face of the housing
+    # top, which asked for 89 849 patches) sets the first sizes by the face's typical
+    # curvature, at most CURVATURE_SPREAD times it; refinement then goes where patches
+    # miss.  The cap comes before the gradient, and no first size is below the circle
+    # law's at the cap: the spike's own slope asked 46 651 patches of a 1.4 mm2 blend of
+    # 1 mm radius.
+    k, cap = _cap_spikes(k, size)
     X, K = x.reshape(n, n, 3), k.reshape(n, n)
     with np.errstate(invalid="ignore", divide="ignore"):
         grad = np.hypot(np.gradient(K, axis=0) / np.linalg.norm(np.gradient(X, axis=0), axis=2),
@@ -345,24 +354,25 @@ def freeform_size_map(face, info, options, n=MAP_GRID):
         pts = np.concatenate([edge_points(e) for e in face.Edges if not e.Degenerated])
         uv = face_parameters(face, pts)
         x, k = face_curvatures(face, uv[:, 0], uv[:, 1])
+        k, cap = _cap_spikes(k, size)
         grad = None
     else:
         x, k, grad = x[inside], k[inside], grad[inside]
-    size = face.BoundBox.DiagonalLength
-    # a spike of curvature far above the rest of the face (a corner where a blend's pole
-    # row nearly collapses: 11 390 against a median of 1.04 on a 2 mm face of the housing
-    # top, which asked for 89 849 patches) sets the first sizes by the face's typical
-    # curvature, at most CURVATURE_SPREAD times it; refinement then goes where patches miss
-    finite = np.isfinite(k)
-    if finite.any():
-        cap = CURVATURE_SPREAD * max(float(np.median(k[finite])), 1.0 / size)
-        spike = finite & (k > cap)
-        k = np.where(spike, cap, k)
-        if grad is not None:
-            grad = np.where(spike, np.nan, grad)
     h = freeform_sizes(k, options, size, gradient=grad)
+    if cap is not None:
+        h = np.fmax(h, freeform_sizes(np.array([cap]), options, size)[0])
     keep = np.isfinite(h) & np.isfinite(x).all(axis=1)
     return graded(np.column_stack([x[keep], h[keep]]))
+
+
+def _cap_spikes(k, size):
+    """(curvatures (P,) at most the cap, the cap): CURVATURE_SPREAD times their median
+    (or 1 / size); the cap None where no curvature is finite."""
+    finite = np.isfinite(k)
+    if not finite.any():
+        return k, None
+    cap = CURVATURE_SPREAD * max(float(np.median(k[finite])), 1.0 / size)
+    return np.where(finite & (k > cap), cap, k), cap
 
 
 def graded(size_map, grading=SIZE_GRADING, neighbours=12):
