@@ -23,6 +23,7 @@ from NagataWB.cadinput.cad import import_freecad
 KINDS = ("plane", "cylinder", "cone", "sphere", "torus", "freeform")
 TWO_PI = 2.0 * math.pi
 NATIVE = {"Plane", "Cylinder", "Cone", "Sphere", "Toroid"}
+FLAT_CONE_RAD = 1e-7      # a native cone this close to a 90 deg semi-angle is a plane
 GRID = 16          # samples per parameter direction for fitting and verification
 EDGE_SAMPLES = 64  # points per boundary edge for extents and verification
 
@@ -246,6 +247,10 @@ def _native_surface(surface, P):
         return S.Plane(_vec(surface.Position), _vec(surface.Axis))
     if name == "Cylinder":
         return S.Cylinder(_vec(surface.Center), _vec(surface.Axis), surface.Radius)
+    if name == "Cone" and abs(abs(surface.SemiAngle) - 0.5 * math.pi) < FLAT_CONE_RAD:
+        # a cone opened to a plane (-89.999999 deg on the housing top): its sense and
+        # normals are ill-conditioned as a cone, and it is a plane to 1e-7 of its radius
+        return S.Plane(_vec(surface.Center), _vec(surface.Axis))
     if name == "Cone":
         cone = S.Cone(_vec(surface.Center), _vec(surface.Axis), surface.Radius,
                       surface.SemiAngle)
