@@ -189,7 +189,7 @@ def _newton_point(kind, u, v, h, f, inside):
     return _clip(kind, u + su, v + sv)
 
 
-def measure(patches, reference, grid=8, iterations=16, chunk=20000, starts=4):
+def measure(patches, reference, grid=8, iterations=16, chunk=20000, starts=4, search_share=None):
     """Sample every patch against `reference` and find each patch's true maxima.
 
     grid: grid intervals per local direction for the uniform samples (the means are
@@ -199,7 +199,10 @@ def measure(patches, reference, grid=8, iterations=16, chunk=20000, starts=4):
     of the patch's best sample), so a second hump is not missed; most patches of real
     meshes have a single hump and cost one search;
     iterations: pattern-search steps (the step h starts at half the grid spacing, so the
-    search stays in the start's hump, and halves when no candidate is better).
+    search stays in the start's hump, and halves when no candidate is better);
+    search_share: if given, a measure is searched only from grid samples at least this
+    share of its largest grid sample (over the chunk); the other patches keep their
+    best grid sample, a lower bound far below the maximum that decides the face.
     Works in chunks of patches to bound memory.
     """
     if hasattr(reference, "signed_distance"):
@@ -208,7 +211,7 @@ def measure(patches, reference, grid=8, iterations=16, chunk=20000, starts=4):
     parts = []
     for start in range(0, P, chunk):
         sub = patches.subset(slice(start, start + chunk))
-        parts.append(_measure_chunk(sub, reference, grid, iterations, starts))
+        parts.append(_measure_chunk(sub, reference, grid, iterations, starts, search_share))
     if not parts:
         empty = np.zeros(0)
         return PatchErrors(empty, empty, np.zeros((0, 2)), empty, np.zeros((0, 2)), empty,
@@ -225,7 +228,7 @@ def measure(patches, reference, grid=8, iterations=16, chunk=20000, starts=4):
         mean_abs_distance=float(sum(p["sum_d"] for p in parts) / count) if count else float("nan"))
 
 
-def _measure_chunk(patches, reference, grid, iterations, starts):
+def _measure_chunk(patches, reference, grid, iterations, starts, search_share=None):
     P = len(patches)
     gu, gv = local_grid(patches.kind, grid)
     objs = _objectives(patches, reference, gu, gv)
@@ -237,9 +240,17 @@ def _measure_chunk(patches, reference, grid, iterations, starts):
     # every objective, every chosen start: one pattern search over all of them at once
     names = ("radial", "distance", "normal")
     start_patch, start_which, start_k, start_best = [], [], [], []
+    grid_best = []        # (value, sample) of each patch's best grid sample, per measure
     for which in range(3):
         vals = np.where(np.isnan(objs[which]), -np.inf, objs[which])
         patch, k = _grid_local_maxima(patches.kind, grid, vals, starts)
+        best_k = np.argmax(vals, axis=1)
+        grid_best.append((vals[np.arange(P), best_k], best_k))
+        if search_share is not None and len(patch):
+            top = float(vals[patch, k].max())
+            if np.isfinite(top) and top > 0:
+                keep = vals[patch, k] >= search_share * top
+                patch, k = patch[keep], k[keep]
         start_patch.append(patch)
         start_which.append(np.full(len(patch), which))
         start_k.append(k)
@@ -255,8 +266,9 @@ def _measure_chunk(patches, reference, grid, iterations, starts):
         p, b = patch[sel], best[sel]
         order = np.lexsort((-b, p))
         first = order[np.r_[True, p[order][1:] != p[order][:-1]]]
-        value = np.full(P, np.nan)
-        uv = np.zeros((P, 2))
+        b0, k0 = grid_best[w]
+        value = np.where(np.isinf(b0), np.nan, b0)        # patches not searched: the grid's
+        uv = np.column_stack([gu[k0], gv[k0]])
         value[p[first]] = np.where(np.isinf(b[first]), np.nan, b[first])
         uv[p[first], 0] = u[sel][first]
         uv[p[first], 1] = v[sel][first]

@@ -27,6 +27,11 @@ FREEFORM_GRID, FREEFORM_ITERATIONS, FREEFORM_STARTS = 6, 5, 1
 # face maxima agree to 2e-5 and no patch's maximum is more than 3 % lower, at 0.4 times
 # the cost (bench/freeform_cost.py: 10 082 patches of a B-spline sheet, U-channel faces)
 VECTOR_SEARCH = {"grid": 8, "iterations": 6, "starts": 2}
+# every face: a patch's maxima are searched only from grid samples at least this share
+# of the face's largest (core.errors.measure); the face maxima, which decide its status,
+# are those of the full search.  Verification of the housing top's 65 310 free-form
+# patches took 113 s with the full search; a 3 628-patch blend 9.7 s, 2.4 s with this.
+SEARCH_SHARE = 0.5
 
 
 class FaceReference:
@@ -360,12 +365,12 @@ def measure_face(model, face_index, reference, freeform=False):
             continue
         if freeform and not getattr(reference, "vectorised", False):
             per_kind[kind] = measure(patches, reference, grid=FREEFORM_GRID, iterations=FREEFORM_ITERATIONS,
-                                     starts=FREEFORM_STARTS)
+                                     starts=FREEFORM_STARTS, search_share=SEARCH_SHARE)
         elif freeform:
             reference.reset()       # feet remembered from another kind's patches: no start
-            per_kind[kind] = measure(patches, reference, **VECTOR_SEARCH)
+            per_kind[kind] = measure(patches, reference, search_share=SEARCH_SHARE, **VECTOR_SEARCH)
         else:
-            per_kind[kind] = measure(patches, reference)
+            per_kind[kind] = measure(patches, reference, search_share=SEARCH_SHARE)
     maxima = {}
     for key, attr in (("max_radial_percent", "max_abs_radial_percent"),
                       ("max_normal_deg", "max_normal_deg"), ("max_distance", "max_abs_distance")):

@@ -235,3 +235,21 @@ def test_duck_typed_reference_with_failures():
     assert far.sum() >= 3
     np.testing.assert_array_equal(res.max_normal_deg[far], plain.max_normal_deg[far])
     assert np.all(np.isfinite(res.max_normal_deg))
+
+
+@pytest.mark.parametrize("kind", ["quad", "tri"])
+def test_search_share_keeps_the_maxima(kind):
+    """search_share searches only patches near the largest grid sample: the maxima are
+    the full search's, every other patch keeps a lower bound of its own maximum."""
+    # a torus's error varies round the tube: many patches far below the largest
+    surf, pn = torus_pn(3.0, 1.0)
+    patches = grid_mesh(pn, (0.0, 1.0), (0.0, 2 * np.pi), 3, 15, kind)
+    full = measure(patches, SurfaceReference(surf))
+    part = measure(patches, SurfaceReference(surf), search_share=0.5)
+    skipped = []
+    for attr in ("max_abs_radial_percent", "max_normal_deg", "max_abs_distance"):
+        f, p = getattr(full, attr), getattr(part, attr)
+        assert np.nanmax(p) == pytest.approx(np.nanmax(f), rel=1e-9)
+        assert np.all(p <= f * (1 + 1e-9))
+        skipped.append(np.any(p < f * (1 - 1e-6)))
+    assert any(skipped)          # some patches were not searched
