@@ -375,3 +375,22 @@ def test_random_solids_valid_and_canonical(seed):
     assert summary(infos)["freeform"] == 0, recipe
     again = models.random_solid(seed)
     assert len(again.Faces) == len(shape.Faces) and close(again.Volume, shape.Volume, 1e-12)
+
+
+def test_cone_opened_to_a_plane_is_a_plane():
+    """A native cone 2e-8 rad short of a 90 deg semi-angle (flat annuli of the housing
+    top, gmsh_Top.brep) is a plane with the face's own normal: as a cone its sense and
+    normals were ill-conditioned (180 deg normal errors on a face with no radial error)."""
+    from NagataWB.pipeline import Options, convert
+    cone = Part.Cone()
+    cone.SemiAngle = math.pi / 2 - 2e-8
+    cone.Radius = 40.0
+    face = cone.toShape(0.0, math.pi, 0.0, 5.0)
+    info = recognize(face)
+    assert info.kind == "plane" and info.source_type == "Cone"
+    u0, u1, v0, v1 = face.ParameterRange
+    n = face.normalAt(0.5 * (u0 + u1), 0.5 * (v0 + v1))
+    assert np.dot(info.params["normal"], tuple(n)) > 0.999999
+    result = convert(face, Options())
+    assert result.exit_code == 0, result.report["faces"]
+    assert result.report["totals"]["max_normal_deg"] < 1e-6
