@@ -206,6 +206,8 @@ def convert(source, options=None, name=None):
               "max_distance": _max(f["measured"].get("max_distance") for f in faces),
               "max_gap": gap, "boundary_edges": boundary, "nonmanifold_edges": nonmanifold,
               "orientation_errors": bad_orient, "max_patch_normal_vs_corner_deg": worst_orient,
+              # shared mesh edges whose faces' curves differed, given their mean curve
+              "averaged_edges": plan.averaged_edges,
               "refine_passes": plan.passes, "preparation": prep,
               "refinement_stopped": refinement_stopped,
               "status": "ok" if not failed else "failed"}
@@ -776,7 +778,9 @@ class _Plan:
                 for b, c in collapsed[:, 1:3]:
                     asm.set_straight_edge(b, c)
         self._join_edges(asm, mesh)
-        return asm.build(source=self.name, tolerance=self.options.tolerance_dict(), flip=self.options.flip)
+        model = asm.build(source=self.name, tolerance=self.options.tolerance_dict(), flip=self.options.flip)
+        self.averaged_edges = asm.averaged_edges
+        return model
 
     def _nodes_on_faces(self, mesh):
         """Mesh nodes, those on CAD edges moved onto all their faces' exact surfaces.

@@ -13,6 +13,9 @@ Rules, in the order they are applied:
 - along a sharp CAD edge the mesh edges use the tangent-based c from the exact CAD
   edge tangents, so both faces share one curve (watertight);
 - every other edge uses the normal-based c;
+- a mesh edge whose two faces' curves still differ (one that does not run along its CAD
+  edge's node list) gets their mean c, so the surface is watertight; the report counts
+  them (totals averaged_edges) and verification measures the result;
 - c is computed once per undirected mesh edge and per normal pair, in one canonical
   direction, so two patches sharing an edge get bit-identical curves.
 """
@@ -107,6 +110,40 @@ def _apex_fix(surface, nodes, conn, normals, size):
     return out
 
 
+def _average_shared_curves(built, n_nodes, size):
+    """Mesh edges whose patches still disagree on their curve get the mean of their c
+    (modified in place), so the surface stays watertight; returns how many there were.
+    The joins make shared edges identical where a mesh edge runs along its CAD edge's
+    nodes; on the housing top three mesh edges between faces did not (gaps up to 1.3 mm
+    on a 5 mm chord), and verification measures what the mean does to each face."""
+    codes, cs, where = [], [], []
+    for b, (kind, conn, _, c, _) in enumerate(built):
+        pairs = TRI_EDGES if kind == "tri" else QUAD_EDGES
+        for e, (i, j) in enumerate(pairs):
+            lo, hi = np.minimum(conn[:, i], conn[:, j]), np.maximum(conn[:, i], conn[:, j])
+            real = np.flatnonzero(lo != hi)          # (a collapsed apex side is a point)
+            codes.append(lo[real].astype(np.int64) * n_nodes + hi[real])
+            cs.append(c[real, e])
+            where.append(np.column_stack([np.full(len(real), b), real, np.full(len(real), e)]))
+    if not codes:
+        return 0
+    codes, cs, where = np.concatenate(codes), np.concatenate(cs), np.concatenate(where)
+    _, inverse, counts = np.unique(codes, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    mean = np.zeros((len(counts), 3))
+    np.add.at(mean, inverse, cs)
+    mean /= counts[:, None]
+    spread = np.zeros(len(counts))
+    np.maximum.at(spread, inverse, np.abs(cs - mean[inverse]).max(axis=1))
+    bad = (counts > 1) & (spread > 1e-12 * size)
+    if not bad.any():
+        return 0
+    for row in np.flatnonzero(bad[inverse]):
+        b, p, e = where[row]
+        built[b][3][p, e] = mean[inverse[row]]
+    return int(bad.sum())
+
+
 class Assembly:
     """Per-face node normals and elements; resolves shared-edge curves and builds the model."""
 
@@ -176,6 +213,7 @@ class Assembly:
         """Compute every c (canonical direction, shared edges identical) and the model.
         flip: normals reversed and node order mirrored, so the patches face the other way."""
         model = ContactModel(self.nodes, source=source, tolerance=tolerance, faces=faces)
+        built = []
         for kind in ("tri", "quad"):
             conns, normals, owner = [], [], []
             for index in sorted(self.faces):
@@ -195,6 +233,9 @@ class Assembly:
             c = np.empty(normals.shape)
             for e, (i, j) in enumerate(pairs):
                 c[:, e] = self._edge_c(conn[:, i], conn[:, j], normals[:, i], normals[:, j])
+            built.append((kind, conn, normals, c, owner))
+        self.averaged_edges = _average_shared_curves(built, len(self.nodes), self.size)
+        for kind, conn, normals, c, owner in built:
             model.add_patches(kind, conn, normals, c, owner)
         return model
     def _edge_c(self, a, b, na, nb):
