@@ -489,3 +489,21 @@ def test_empty_sets_and_subsets():
     np.testing.assert_allclose(sub.evaluate(np.array([0.5]), np.array([0.25])),
                                p.evaluate(np.array([0.5]), np.array([0.25]))[2:5], rtol=0, atol=1e-13)
     assert sub.normals.shape == (3, 3, 3)
+
+
+def test_r5_nearly_parallel_normals_with_a_rounding_tilt_stay_straight():
+    """R5: a cylinder generator (gmsh_Top.brep face 293) whose end node took the mean
+    normal of a tangent blend, 3e-7 rad off along the axis: the minimum-norm c was
+    (2.1, 1.8, 1.4) on a 5.3 mm chord, a fold across the patch; capped it is straight
+    to 1e-5 of the chord.  An arc keeps its exact c."""
+    x0 = np.array([-80.33874674, -65.1712977, 4.16172254])
+    x1 = np.array([-80.33874638, -59.88248203, 4.16172277])
+    n0 = np.array([-5.45241815e-01, 3.18798730e-07, 8.38278810e-01])
+    n1 = np.array([-0.54524218, -0.0, 0.83827857])
+    c = normal_edge_c(x0, x1, n0, n1)
+    assert np.linalg.norm(c) < 1e-5 * np.linalg.norm(x1 - x0)
+    for phi in (1e-6, 0.3, 1.5, 2.2):
+        a = np.array([np.cos(-phi / 2), np.sin(-phi / 2), 0.0])
+        b = np.array([np.cos(phi / 2), np.sin(phi / 2), 0.0])
+        assert np.linalg.norm(normal_edge_c(a, b, a, b)) == pytest.approx(
+            np.linalg.norm(b - a) * np.tan(phi / 2), rel=1e-12)

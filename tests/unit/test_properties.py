@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from core import convert
 from core.model import ContactModel, dumps, loads
-from core.nagata import C_MAX, QuadPatches, TriPatches, normal_edge_c, tangent_edge_c
+from core.nagata import C_MAX, C_TILT, QuadPatches, TriPatches, normal_edge_c, tangent_edge_c
 
 SETTINGS = settings(max_examples=75, deadline=None, database=None)   # no .hypothesis folder in the tree
 
@@ -60,7 +60,10 @@ def test_normal_c_is_finite_bounded_and_solves_its_equations(e):
     c, d = c / size, d / size
     length = np.linalg.norm(d)
     # outside the rules (no scaling, c not zeroed) the curve meets the normals at right angles
-    free = (np.linalg.norm(c) < C_MAX * length * (1 - 1e-9)) and abs(c @ d) < (d @ d) * (1 - 1e-9)
+    # (R5's bracket on unit normals; zero normals are R0, c = 0)
+    u0, u1 = (n / max(np.linalg.norm(n), 1e-300) for n in (n0, n1))
+    bend = C_TILT * (abs(u0 @ d) + abs(u1 @ d) + length * np.linalg.norm(np.cross(u0, u1)))
+    free = (np.linalg.norm(c) < min(C_MAX * length, bend) * (1 - 1e-9)) and abs(c @ d) < (d @ d) * (1 - 1e-9)
     if free and np.any(c != 0):
         tol = 1e-11 * (np.linalg.norm(c) + length)
         assert abs(n0 @ c - n0 @ d) <= tol
