@@ -342,14 +342,15 @@ def freeform_size_map(face, info, options, n=MAP_GRID):
     # miss.  The cap comes before the gradient, and no first size is below the circle
     # law's at the cap: the spike's own slope asked 46 651 patches of a 1.4 mm2 blend of
     # 1 mm radius.
-    k, cap = _cap_spikes(k, size)
+    # the grid lines on the parameter box's sides lie on the boundary of an untrimmed
+    # face: isPartOfDomain answers for them with the face's own tolerance
+    inside = np.array([face.isPartOfDomain(float(a), float(b)) for a, b in zip(us, vs)], dtype=bool)
+    # (the median of the face's own points: the untrimmed surface may curve far more)
+    k, cap = _cap_spikes(k, size, k[inside] if inside.any() else None)
     X, K = x.reshape(n, n, 3), k.reshape(n, n)
     with np.errstate(invalid="ignore", divide="ignore"):
         grad = np.hypot(np.gradient(K, axis=0) / np.linalg.norm(np.gradient(X, axis=0), axis=2),
                         np.gradient(K, axis=1) / np.linalg.norm(np.gradient(X, axis=1), axis=2)).ravel()
-    # the grid lines on the parameter box's sides lie on the boundary of an untrimmed
-    # face: isPartOfDomain answers for them with the face's own tolerance
-    inside = np.array([face.isPartOfDomain(float(a), float(b)) for a, b in zip(us, vs)], dtype=bool)
     if not inside.any():
         pts = np.concatenate([edge_points(e) for e in face.Edges if not e.Degenerated])
         uv = face_parameters(face, pts)
@@ -365,14 +366,14 @@ def freeform_size_map(face, info, options, n=MAP_GRID):
     return graded(np.column_stack([x[keep], h[keep]]))
 
 
-def _cap_spikes(k, size):
-    """(curvatures (P,) at most the cap, the cap): CURVATURE_SPREAD times their median
-    (or 1 / size); the cap None where no curvature is finite."""
-    finite = np.isfinite(k)
-    if not finite.any():
+def _cap_spikes(k, size, typical=None):
+    """(curvatures (P,) at most the cap, the cap): CURVATURE_SPREAD times the median of
+    `typical` (default: k itself), or 1 / size; the cap None where none is finite."""
+    typical = k if typical is None else typical
+    if not np.isfinite(typical).any():
         return k, None
-    cap = CURVATURE_SPREAD * max(float(np.median(k[finite])), 1.0 / size)
-    return np.where(finite & (k > cap), cap, k), cap
+    cap = CURVATURE_SPREAD * max(float(np.median(typical[np.isfinite(typical)])), 1.0 / size)
+    return np.where(np.isfinite(k) & (k > cap), cap, k), cap
 
 
 def graded(size_map, grading=SIZE_GRADING, neighbours=12):
