@@ -25,14 +25,15 @@ R4  |c| is capped at C_MAX |d| by scaling (C_MAX = 2: the curve then never bulge
     than |d|/2 from its chord, which is a half circle's bulge).  Only nearly antiparallel
     normals reach it (a cusp, no surface a quadratic can follow); a circular arc whose
     normals turn by phi has |c| = |d| tan(phi/2), so arcs up to 126.9 degrees are untouched.
-R5  (normal-based curves) |c| is capped at C_TILT (|n0.d| + |n1.d| + |d| sin(phi)) by
-    scaling, phi the angle between the normals (C_TILT = 2): a curve bends no more than
-    its normals tilt along it and turn.  Nearly parallel normals that turn across the
-    chord while one tilts along it by rounding (3e-7 rad at a cylinder generator whose
-    end node took the mean normal of a tangent blend) make the minimum-norm c about
-    |d| tilt / phi: 0.6 |d| there, a fold across the patch.  A circular arc has
-    |c| = |d| tan(phi/2), far below the cap until R4 caps it; on generic data (normals
-    well apart) |c| stays below 1.4 times the bracket.
+R5  (normal-based curves) normals all but parallel: |c| is capped at
+    C_TILT (|n0.d| + |n1.d| + |d| s) + C_MAX |d| min(1, (s / PHI_NOISE)^2) by scaling,
+    s = sin of the angle between the normals (C_TILT = 2, PHI_NOISE = 1e-4 rad).  Normals
+    within rounding of each other that turn across the chord while one tilts along it
+    (3e-7 rad where a cylinder generator's end node took the mean normal of a tangent
+    blend, gmsh_Top.brep) make the minimum-norm c about |d| tilt / angle: 0.6 |d| there,
+    a fold across the patch.  From s of about PHI_NOISE on the cap is R4's: a smooth
+    surface's twist makes c that large from real data (0.22 |d| at s = 0.002 on coarse
+    Bezier faces), and an arc's |d| tan(phi/2) is never touched.
 The result is always finite, and continuous in the data except across the R1/R2 switches.
 
 The c vector is computed in the basis {n0 + n1, n0 - n1} (orthogonal for unit normals),
@@ -46,6 +47,7 @@ import numpy as np
 PARALLEL_TOL = 1e-9
 C_MAX = 2.0
 C_TILT = 2.0
+PHI_NOISE = 1e-4
 MIN_CHORD = 2.0 ** -969    # R0 below this (np.finfo(float).tiny * 2^53)
 
 
@@ -146,9 +148,11 @@ def normal_edge_c(x0, x1, n0, n1):
     same_tilt = _dot(n0, d) * _dot(n1, d) > 0
     degenerate = ~usable | parallel | same_tilt
     c = np.where(degenerate[..., None], 0.0, c)
-    # R5: no more bend than the tilts and the turn ask (|n0 x n1| = sin(phi))
-    tilt = C_TILT * (np.abs(_dot(n0, d)) + np.abs(_dot(n1, d))
-                     + np.sqrt(_dot(d, d)) * np.linalg.norm(np.cross(n0, n1), axis=-1))
+    # R5: all but parallel normals bend no more than their tilts and turn ask
+    length = np.sqrt(_dot(d, d))
+    turn = np.linalg.norm(np.cross(n0, n1), axis=-1)          # sin(phi)
+    tilt = C_TILT * (np.abs(_dot(n0, d)) + np.abs(_dot(n1, d)) + length * turn) \
+        + C_MAX * length * np.minimum(1.0, (turn / PHI_NOISE) ** 2)
     cc = np.sqrt(_dot(c, c))
     over = cc > tilt
     c = c * np.where(over, tilt / np.where(over, cc, 1.0), 1.0)[..., None]

@@ -494,14 +494,15 @@ def test_empty_sets_and_subsets():
 def test_r5_nearly_parallel_normals_with_a_rounding_tilt_stay_straight():
     """R5: a cylinder generator (gmsh_Top.brep face 293) whose end node took the mean
     normal of a tangent blend, 3e-7 rad off along the axis: the minimum-norm c was
-    (2.1, 1.8, 1.4) on a 5.3 mm chord, a fold across the patch; capped it is straight
-    to 1e-5 of the chord.  An arc keeps its exact c."""
+    (2.1, 1.8, 1.4) on a 5.3 mm chord, a fold across the patch; capped, |c| is below
+    1e-4 of the chord (a bulge of 1e-4 mm on the 1 mm cylinder).  An arc keeps its
+    exact c, and so do normals that turn by more than PHI_NOISE."""
     x0 = np.array([-80.33874674, -65.1712977, 4.16172254])
     x1 = np.array([-80.33874638, -59.88248203, 4.16172277])
     n0 = np.array([-5.45241815e-01, 3.18798730e-07, 8.38278810e-01])
     n1 = np.array([-0.54524218, -0.0, 0.83827857])
     c = normal_edge_c(x0, x1, n0, n1)
-    assert np.linalg.norm(c) < 1e-5 * np.linalg.norm(x1 - x0)
+    assert np.linalg.norm(c) < 1e-4 * np.linalg.norm(x1 - x0)
     for phi in (1e-6, 0.3, 1.5, 2.2):
         a = np.array([np.cos(-phi / 2), np.sin(-phi / 2), 0.0])
         b = np.array([np.cos(phi / 2), np.sin(phi / 2), 0.0])
