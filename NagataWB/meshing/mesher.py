@@ -502,6 +502,14 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             for fi in routes:
                 while fi not in done and routes[fi] and routes[fi][0] == "occ-tri":
                     routes[fi].pop(0)
+                    if fi in candidates:
+                        # a gmsh mesh at the planned sizes whose only fault is a sliver
+                        # beats OCC's triangulation, which ignores them (a cylinder of the
+                        # housing top: 1.3 deg slivers, against 1 mm off with occ-tri)
+                        done[fi] = candidates[fi][1]
+                        attempts[fi].append(("occ-tri", "not tried: the mesh with the "
+                                             "least sliver (%.3g deg) taken" % candidates[fi][0]))
+                        break
                     try:
                         done[fi] = build.occ_tri(fi, loops[fi], face_plans.get(fi, {}))
                         done[fi].route = "occ-tri"
@@ -841,7 +849,7 @@ class _FaceBuilder:
         for i, p in zip(ids.ravel().tolist(), uv.reshape(-1, 2)):
             node_uv.setdefault(i, p)
         return self._finish(fi, np.zeros((0, 3), np.int64), quad, np.zeros((0, 3, 2)), quad_uv,
-                            node_uv, structured=True, quads=bool(fp.get("quads", True)), strict=True)
+                            node_uv, structured=True, quads=bool(fp.get("quads", True)))
 
     def occ_tri(self, fi, loops, fp):
         """The last route, without gmsh: OpenCASCADE's own triangulation points of the face
@@ -924,7 +932,7 @@ class _FaceBuilder:
         for i, p in zip(gid.tolist(), alluv):
             node_uv.setdefault(i, p)
         return self._finish(fi, gid[tri], np.zeros((0, 4), np.int64), alluv[tri], np.zeros((0, 4, 2)),
-                            node_uv, structured=False, quads=False, strict=True)
+                            node_uv, structured=False, quads=False)
 
     def from_plane(self, fi, data, loops, job, fp):
         face = self.shape.Faces[fi - 1]
@@ -945,7 +953,7 @@ class _FaceBuilder:
         for i, p in zip(gid.tolist(), uv):
             node_uv.setdefault(i, p)
         return self._finish(fi, tri, quad, tri_uv, quad_uv, node_uv, structured=False,
-                            quads=bool(job["quads"]), strict=True)
+                            quads=bool(job["quads"]))
 
     def from_occ(self, fi, data, edge_ids, fp):
         import FreeCAD
@@ -1011,7 +1019,7 @@ class _FaceBuilder:
         quad_uv = _element_uv(quad, local, uv, pole_mask, s, face)
         node_uv = dict(zip(pts_ids.tolist(), uv))
         return self._finish(fi, tri, quad, tri_uv, quad_uv, node_uv, structured=False,
-                            quads=bool(fp.get("quads", False)), strict=False)
+                            quads=bool(fp.get("quads", False)))
 
     def check_slivers(self, fi, fm, candidates, plane=False):
         """A curved face's triangles below SLIVER_DEG have an uncontrolled normal error
@@ -1039,7 +1047,7 @@ class _FaceBuilder:
         k = int(np.argmin(d))
         return k if d[k] <= 10 * self.tol else None
 
-    def _finish(self, fi, tri, quad, tri_uv, quad_uv, node_uv, structured, quads, strict):
+    def _finish(self, fi, tri, quad, tri_uv, quad_uv, node_uv, structured, quads):
         """Drop what a pole collapses, put quads in [P, B, C, P] form, split quads when
         triangles are wanted, orient by the face and check the result."""
         face = self.shape.Faces[fi - 1]
@@ -1069,8 +1077,7 @@ class _FaceBuilder:
             raise MeshError("mesher: face %d: %d nodes on top of others (one at %s)"
                             % (fi, int((repeats - 1).sum()), np.round(where, 6).tolist()))
         allp = self.node_xyz(slice(None))
-        tri, tri_uv, ft = _orient(tri, tri_uv, allp, face)
-        quad, quad_uv, fq = _orient(quad, quad_uv, allp, face)
+        tri, tri_uv, quad, quad_uv, flipped, against = _orient(tri, tri_uv, quad, quad_uv, allp, face)
         oriented = len(tri) + len(quad)         # (the repairs below change the count)
         # (a flipped [P, B, C, P] is [P, P, C, B]: back to the form the patches expect)
         quad, quad_uv, _ = boundary.tidy_collapsed(quad, quad_uv)
@@ -1078,7 +1085,7 @@ class _FaceBuilder:
             # (planes only: measured on loose Bezier faces, the repair made a curved face's
             # free mesh worse, 0.053 -> 0.108 deg)
             tri, tri_uv, quad, quad_uv = boundary.fix_ears(tri, tri_uv, quad, quad_uv, self.smooth_runs[fi])
-            tri, tri_uv, _ = _orient(tri, tri_uv, allp, face)
+            tri, tri_uv, quad, quad_uv, _, _ = _orient(tri, tri_uv, quad, quad_uv, allp, face)
         # a free mesh's non-convex (or flat-cornered) quad folds inside its patch: two
         # triangles (a grid's flat quads at a cusp are the geometry's and converge)
         bad, corner = boundary.reflex_quads(allp, quad)
@@ -1091,9 +1098,11 @@ class _FaceBuilder:
             tri = np.concatenate([tri, q[rows, first], q[rows, second]])
             tri_uv = np.concatenate([tri_uv, quv[rows, first], quv[rows, second]])
             quad, quad_uv = quad[~bad], quad_uv[~bad]
-        if strict and 0 < ft + fq < oriented:
+        if against:
+            # (flipping them alone hid the fold: patches lying over each other, the same
+            # way round as their neighbours' normals)
             raise MeshError("mesher: face %d: the mesh is folded (%d of %d elements turn the other "
-                            "way)" % (fi, ft + fq, oriented))
+                            "way)" % (fi, against, oriented))
         node_uv_arr = np.array([node_uv[i] for i in ids.tolist()], float).reshape(-1, 2)
         back = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in node_uv_arr]).reshape(-1, 3)
         uv_error = float(np.linalg.norm(back - pts, axis=1).max()) if len(pts) else 0.0
@@ -1106,7 +1115,7 @@ class _FaceBuilder:
         return FaceMesh(index=fi, structured=structured, quads=quads, tri=tri, quad=quad,
                         node_ids=ids, node_uv=node_uv_arr, tri_uv=tri_uv, quad_uv=quad_uv,
                         pole_nodes=np.array(sorted(set(pole_ids)), np.int64), pieces=1,
-                        uv_error=uv_error, flipped=ft + fq)
+                        uv_error=uv_error, flipped=flipped)
 
     def result(self, done, failed, edge_ids, counts, topo):
         nodes_all = self.node_xyz(slice(None))
@@ -1219,22 +1228,100 @@ def _element_uv(conn, local, uv, pole_mask, surface, face):
     return corner
 
 
-def _orient(conn, corner_uv, nodes, face):
-    """Flip the elements whose geometric normal opposes face.normalAt at their centre."""
-    if len(conn) == 0:
-        return conn, corner_uv, 0
-    p = nodes[conn]
-    if conn.shape[1] == 3:
-        g = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
-        flip_order = [0, 2, 1]
-    else:
-        g = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
-        flip_order = [0, 3, 2, 1]
-    centre = corner_uv.mean(axis=1)
-    n = np.array([tuple(face.normalAt(float(u), float(v))) for u, v in centre])
-    flip = np.einsum("ij,ij->i", g, n) < 0
-    conn = conn.copy()
-    corner_uv = corner_uv.copy()
-    conn[flip] = conn[flip][:, flip_order]
-    corner_uv[flip] = corner_uv[flip][:, flip_order]
-    return conn, corner_uv, int(flip.sum())
+def _normal_at(face, u, v):
+    try:
+        return tuple(face.normalAt(u, v))
+    except Exception:       # OCC has no normal at a pole
+        return (0.0, 0.0, 0.0)
+
+
+def _orient(tri, tri_uv, quad, quad_uv, nodes, face):
+    """The face's elements (tri, quad) made one consistent orientation along their shared
+    edges, that of face.normalAt at their corners by a vote weighted by |normal . n| per
+    connected patch of elements; returns tri, tri_uv, quad, quad_uv, the elements flipped
+    and those that still oppose the normal at their centre (a fold).
+    (Element by element, an element of a folded mesh was turned on its own, hiding the
+    fold: 1 083 mesh edges of a fusee cylinder ran the same way in both patches.)"""
+    conns = [(tri, tri_uv, [0, 2, 1]), (quad, quad_uv, [0, 3, 2, 1])]
+    votes, weights, dirs = [], [], []
+    for conn, corner_uv, _ in conns:
+        if not len(conn):
+            votes.append(np.zeros(0, bool)), weights.append(np.zeros(0))
+            continue
+        p = nodes[conn]
+        if conn.shape[1] == 3:
+            g = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+        else:
+            g = np.cross(p[:, 2] - p[:, 0], p[:, 3] - p[:, 1])
+        # the normals at the corners, summed (an element's mean (u, v) falls on the far
+        # side of a seam or of a small tube; a pole corner's normal is outvoted)
+        flat = corner_uv.reshape(-1, 2)
+        key, inverse = np.unique(np.round(flat, 12), axis=0, return_inverse=True)
+        at = np.array([_normal_at(face, float(u), float(v)) for u, v in key])
+        n = at[inverse.ravel()].reshape(corner_uv.shape[0], corner_uv.shape[1], 3).sum(axis=1)
+        gn = np.einsum("ij,ij->i", g, n)
+        votes.append(gn < 0)
+        weights.append(np.abs(gn))
+    wrong = np.concatenate(votes)            # the element's own vote: flip it
+    weight = np.concatenate(weights)
+    total = len(wrong)
+    if total == 0:
+        return tri, tri_uv, quad, quad_uv, 0, 0
+    # directed element edges: neighbours run a shared edge in opposite directions
+    elem, lo, hi, forward = [], [], [], []
+    offset = 0
+    for conn, _, _ in conns:
+        k = conn.shape[1] if len(conn) else 0
+        for j in range(k):
+            a, b = conn[:, j], conn[:, (j + 1) % k]
+            real = a != b                    # (the collapsed side of [P, B, C, P])
+            elem.append(offset + np.flatnonzero(real))
+            lo.append(np.minimum(a, b)[real])
+            hi.append(np.maximum(a, b)[real])
+            forward.append((a < b)[real])
+        offset += len(conn)
+    elem, lo, hi, forward = (np.concatenate(x) for x in (elem, lo, hi, forward))
+    order = np.lexsort((hi, lo))
+    elem, lo, hi, forward = elem[order], lo[order], hi[order], forward[order]
+    pair = np.flatnonzero((lo[1:] == lo[:-1]) & (hi[1:] == hi[:-1]))
+    # an edge used exactly twice (a third use is non-manifold: no link through it)
+    if len(pair):
+        alone = np.ones(len(pair), bool)
+        before = pair - 1
+        after = pair + 2
+        alone &= ~((before >= 0) & (lo[np.maximum(before, 0)] == lo[pair]) & (hi[np.maximum(before, 0)] == hi[pair]))
+        alone &= ~((after < len(lo)) & (lo[np.minimum(after, len(lo) - 1)] == lo[pair])
+                   & (hi[np.minimum(after, len(lo) - 1)] == hi[pair]))
+        pair = pair[alone]
+    e1, e2 = elem[pair], elem[pair + 1]
+    same = forward[pair] == forward[pair + 1]        # same direction: one of them is flipped
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import breadth_first_order, connected_components
+    graph = coo_matrix((np.where(same, 2, 1), (e1, e2)), shape=(total, total)).tocsr()
+    graph = graph + graph.T
+    n_comp, label = connected_components(graph, directed=False)
+    relative = np.zeros(total, bool)         # orientation against its component's root
+    for c in range(n_comp):
+        root = int(np.flatnonzero(label == c)[0])
+        seq, pred = breadth_first_order(graph, root, directed=False, return_predecessors=True)
+        if len(seq) < 2:
+            continue
+        child = seq[1:]
+        step = np.asarray(graph[child, pred[child]]).ravel() == 2
+        for i, s_ in zip(child.tolist(), step.tolist()):
+            relative[i] = relative[pred[i]] ^ s_
+    # per component: flip the whole if the weighted votes of its root-consistent
+    # orientation say so
+    against = np.where(wrong ^ relative, -weight, weight)     # root orientation vs normal
+    score = np.bincount(label, weights=against, minlength=n_comp)
+    flip = relative ^ (score[label] < 0)
+    out, start, flipped = [], 0, 0
+    for conn, corner_uv, flip_order in conns:
+        f = flip[start:start + len(conn)]
+        start += len(conn)
+        conn, corner_uv = conn.copy(), corner_uv.copy()
+        conn[f] = conn[f][:, flip_order]
+        corner_uv[f] = corner_uv[f][:, flip_order]
+        out += [conn, corner_uv]
+        flipped += int(f.sum())
+    return out[0], out[1], out[2], out[3], flipped, int((wrong ^ flip).sum())
