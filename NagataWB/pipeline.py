@@ -289,6 +289,9 @@ PLANE_GRADING = 1.0
 # a structured face whose paired count exceeds what its edges need by this factor (and
 # slack) is meshed freely: the chain of grids carrying that count stops there
 CHAIN_RATIO, CHAIN_SLACK = 3.0, 8
+# a folded face meshed freely gets elements at most this much finer than its own rule's
+# (its curved boundary's spacing, else: see mesh_plan)
+FALLBACK_FINER = 4.0
 # a graded plane's edge spacing at most this times the size grown from the rest of its boundary
 QUALITY_JUMP = 2.0
 # a face whose error fell slower than step^SLOW_ORDER in each of its last two refinements
@@ -521,7 +524,12 @@ class _Plan:
             sizes = [s for s in [face_plans[fi]["size"]] + spacing if s and s > 0]
             if not sizes:
                 continue
-            size = face_plans[fi]["size"] = min(sizes)
+            size = min(sizes)
+            if face_plans[fi]["size"]:
+                # the boundary's spacing near the boundary, not over the whole face: one
+                # edge crowded by a neighbour made fusee's cylinder 79 341 916 patches
+                size = max(size, face_plans[fi]["size"] / FALLBACK_FINER)
+            face_plans[fi]["size"] = size
             for ei in edges:
                 n = int(math.ceil(self.shape.Edges[ei - 1].Length / size - 1e-9))
                 requests[ei] = max(requests.get(ei, 1), n)
