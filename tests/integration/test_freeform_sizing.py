@@ -132,8 +132,9 @@ def test_patch_ratios_and_centres(sheet):
 
 
 def test_warm_started_verification_agrees_with_the_grid_started_search(sheet):
-    """The same patches measured by measure_face (warm starts, the shorter search) and
-    by the default search with every point started from the face's grid."""
+    """The same patches measured by measure_face (warm starts, the shorter search, only
+    patches near the face's maxima searched) and by the default search with every point
+    started from the face's grid."""
     model = structured_model(sheet, 14)
     per_kind, maxima = verify.measure_face(model, 1, verify.FaceReference(sheet), freeform=True)
     cold = measure(model.patches("tri", 1), verify.FaceReference(sheet, remember=False))
@@ -143,8 +144,12 @@ def test_warm_started_verification_agrees_with_the_grid_started_search(sheet):
         a, b = getattr(fast, attr), getattr(cold, attr)
         ok = np.isfinite(b) & (b > 1e-3 * np.nanmax(b))
         assert maxima[key] == pytest.approx(float(np.nanmax(b)), rel=1e-4)
-        # the shorter search finds each patch's maximum to within a few percent, never more
-        assert np.all(a[ok] >= 0.95 * b[ok]) and np.all(a[ok] <= b[ok] * (1 + 1e-6))
+        # the shorter search finds the maximum of each patch it searches (those near the
+        # face's largest, verify.SEARCH_SHARE) to within a few percent; every patch's
+        # value is a lower bound
+        near = ok & (b >= verify.SEARCH_SHARE * np.nanmax(b) * 1.05)
+        assert near.sum() >= 1
+        assert np.all(a[near] >= 0.95 * b[near]) and np.all(a[ok] <= b[ok] * (1 + 1e-6))
 
 
 def test_warm_started_feet_are_the_cold_feet(sheet):
