@@ -502,8 +502,9 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             for fi in routes:
                 while fi not in done and routes[fi] and routes[fi][0] == "occ-tri":
                     routes[fi].pop(0)
-                    if fi in candidates:
-                        # a gmsh mesh at the planned sizes whose only fault is a sliver
+                    if fi in candidates and _near_plan(candidates[fi][1], shape.Faces[fi - 1],
+                                                       face_plans.get(fi, {})):
+                        # a gmsh mesh near the planned sizes whose only fault is a sliver
                         # beats OCC's triangulation, which ignores them (a cylinder of the
                         # housing top: 1.3 deg slivers, against 1 mm off with occ-tri)
                         done[fi] = candidates[fi][1]
@@ -584,6 +585,22 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     result = build.result(done, failed, edge_ids, counts, topo)
     result.seconds = time.time() - t_start
     return result
+
+
+# a sliver mesh is taken before occ-tri only with at most this many times the elements
+# its plan asks (gmsh over-refines some faces: 20 x on the housing top's cylinder 229,
+# taken; 80 x, 189 158 triangles, on a cone of gmsh_Solid_56.step, left to occ-tri)
+CANDIDATE_EXCESS = 25.0
+
+
+def _near_plan(fm, face, plan):
+    """Whether a face's mesh has at most CANDIDATE_EXCESS times the elements its plan's
+    size asks (2.3 area / size^2, as the pipeline estimates a free face); a plan with
+    no size (a map, a grading) says nothing against it."""
+    size = plan.get("size")
+    if not size:
+        return True
+    return len(fm.tri) + len(fm.quad) <= CANDIDATE_EXCESS * max(1.0, 2.3 * face.Area / (size * size))
 
 
 def _internal(exc):
