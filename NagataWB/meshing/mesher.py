@@ -502,8 +502,10 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             for fi in routes:
                 while fi not in done and routes[fi] and routes[fi][0] == "occ-tri":
                     routes[fi].pop(0)
+                    boundary_count = sum(counts.get(index_of(e), 1) for e in shape.Faces[fi - 1].Edges
+                                         if not e.Degenerated)
                     if fi in candidates and _near_plan(candidates[fi][1], shape.Faces[fi - 1],
-                                                       face_plans.get(fi, {})):
+                                                       face_plans.get(fi, {}), boundary_count):
                         # a gmsh mesh near the planned sizes whose only fault is a sliver
                         # beats OCC's triangulation, which ignores them (a cylinder of the
                         # housing top: 1.3 deg slivers, against 1 mm off with occ-tri)
@@ -593,14 +595,15 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
 CANDIDATE_EXCESS = 25.0
 
 
-def _near_plan(fm, face, plan):
-    """Whether a face's mesh has at most CANDIDATE_EXCESS times the elements its plan's
-    size asks (2.3 area / size^2, as the pipeline estimates a free face); a plan with
-    no size (a map, a grading) says nothing against it."""
+def _near_plan(fm, face, plan, boundary_count):
+    """Whether a face's mesh has at most CANDIDATE_EXCESS times the elements its plan
+    asks (its boundary segments, or 2.3 area / size^2, as the pipeline estimates a free
+    face); a plan with no size (a map, a grading) says nothing against it."""
     size = plan.get("size")
     if not size:
         return True
-    return len(fm.tri) + len(fm.quad) <= CANDIDATE_EXCESS * max(1.0, 2.3 * face.Area / (size * size))
+    planned = max(1.0, boundary_count, 2.3 * face.Area / (size * size))
+    return len(fm.tri) + len(fm.quad) <= CANDIDATE_EXCESS * planned
 
 
 def _internal(exc):
