@@ -333,6 +333,7 @@ class _Plan:
         self.history = {}        # face -> worst tolerance ratio of each pass
         self.frozen = set()      # faces whose refinement stopped helping
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
+        self.averaged_edges = 0  # shared mesh edges given their faces' mean curve (last pass)
         # free-form faces: meshed freely (triangles) at the sizes their curvature asks for,
         # a size map refined where the patches miss (sizing.freeform_size_map)
         # free-form faces swept along a straight line: grids graded along the profile

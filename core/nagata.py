@@ -27,14 +27,15 @@ R4  |c| is capped at C_MAX |d| by scaling (C_MAX = 2: the curve then never bulge
     normals turn by phi has |c| = |d| tan(phi/2), so arcs up to 126.9 degrees are untouched.
 R5  (normal-based curves) normals all but parallel: |c| is capped at
     C_TILT (|n0.d| + |n1.d| + |d| s) + C_MAX |d| min(1, (s / PHI_NOISE)^2) by scaling,
-    s = sin of the angle between the normals (C_TILT = 2, PHI_NOISE = 3e-3 rad).  Normals
+    s = sin of the angle between the normals (C_TILT = 2, PHI_NOISE = 1e-4 rad).  Normals
     within rounding of each other that turn across the chord while one tilts along it
     (3e-7 rad where a cylinder generator's end node took the mean normal of a tangent
     blend, gmsh_Top.brep) make the minimum-norm c about |d| tilt / angle: 0.6 |d| there,
     a fold across the patch.  The cap grows to R4's as s reaches PHI_NOISE: a smooth
     surface's twist makes large c from real data (up to 0.23 |d| at s = 0.002 on coarse
-    Bezier faces, where the cap is 0.9 |d|; PHI_NOISE = 3e-2 failed those faces), and an
-    arc's |d| tan(phi/2) is never touched.
+    Bezier faces; PHI_NOISE = 3e-2 failed those faces, and 3e-3 left a periodic B-spline
+    face folded over itself, its patches 20 % over the CAD area), and an arc's
+    |d| tan(phi/2) is never touched.
 The result is always finite, and continuous in the data except across the R1/R2 switches.
 
 The c vector is computed in the basis {n0 + n1, n0 - n1} (orthogonal for unit normals),
@@ -48,7 +49,7 @@ import numpy as np
 PARALLEL_TOL = 1e-9
 C_MAX = 2.0
 C_TILT = 2.0
-PHI_NOISE = 3e-3
+PHI_NOISE = 1e-4
 MIN_CHORD = 2.0 ** -969    # R0 below this (np.finfo(float).tiny * 2^53)
 
 
