@@ -282,6 +282,9 @@ def shape_topology(shape):
     return face_edges, edge_faces
 
 
+# a failed face whose CAD edges lie off its surface by this share of its largest distance
+# error or more is reported as failed by that gap
+BOUNDARY_GAP_SHARE = 0.5
 # a patch normal this far from the surface's is a fold of the patch, not an approximation error
 FOLD_DEG = 30.0
 # element size growth away from a plane's boundary (size = boundary spacing + this x distance)
@@ -983,6 +986,19 @@ class _Plan:
                     self.count_floor[ei] = max(self.count_floor.get(ei, 1),
                                                int(math.ceil(self.used_counts[ei] * factor - 1e-9)))
 
+    def boundary_offset(self, fi):
+        """Largest distance of the face's CAD edges (their samples) from its surface: a gap
+        the file leaves between a face and its boundary, which the patches cannot close
+        (they follow the edges, shared with the neighbours)."""
+        import FreeCAD
+        surface = self.shape.Faces[fi - 1].Surface
+        worst = 0.0
+        for ei in set(self.face_edges[fi]):
+            for p in self.edge_samples.get(ei, ()):
+                x = FreeCAD.Vector(*p)
+                worst = max(worst, (surface.value(*surface.parameter(x)) - x).Length)
+        return worst
+
     def face_records(self, face_map, prep):
         records = []
         flipped_faces = set(prep.get("flipped_faces", ())) if isinstance(prep, dict) else set()
@@ -1009,6 +1025,13 @@ class _Plan:
                 "status": "ok" if ratio <= 1.0 and fi not in self.mesh_failed else "failed"})
             if fi in self.mesh_failed:
                 records[-1]["reason"] = "not meshed: " + self.mesh_failed[fi]
+            elif records[-1]["status"] == "failed":
+                offset = self.boundary_offset(fi)
+                records[-1]["boundary_offset"] = offset
+                if offset >= BOUNDARY_GAP_SHARE * (meas.get("max_distance") or math.inf):
+                    records[-1]["reason"] = (
+                        "its CAD edges lie up to %.3g off its surface (a gap in the file): the "
+                        "patches follow the edges, so the errors beside them are the file's" % offset)
         order = sorted(range(len(records)), key=lambda k: records[k]["index"])
         self.record_faces = [k + 1 for k in order]     # the shape's face of each record
         return [records[k] for k in order]

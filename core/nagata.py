@@ -36,6 +36,15 @@ R5  (normal-based curves) normals all but parallel: |c| is capped at
     Bezier faces; PHI_NOISE = 3e-2 failed those faces, and 3e-3 left a periodic B-spline
     face folded over itself, its patches 20 % over the CAD area), and an arc's
     |d| tan(phi/2) is never touched.
+R6  (normal-based curves) the part of c off the mean normal m = unit(n0 + n1), along
+    the chord or sideways, is capped at C_TANGENTIAL |d| (0.3); c.m is kept.  Normals
+    that turn a little while tilting against the chord by very different amounts (0.018
+    and 0.0004 rad over 2.6 mm on gmsh_capot.brep, beside a CAD edge 0.04 mm off its
+    face) make the minimum-norm c 0.9 |d|, nearly along the chord: its end tangent
+    swings 63 degrees off the chord and the patch folds at that corner.  An arc's c lies
+    along m; a parabola whose end tangents make angles a0, a1 with the chord has
+    |d| |a0 - a1| / (a0 + a1) along it, untouched up to a0/a1 of about 1.9.
+Order: R0-R2 zero c; R5, then R6, cap it; R3 and R4 last.
 The result is always finite, and continuous in the data except across the R1/R2 switches.
 
 The c vector is computed in the basis {n0 + n1, n0 - n1} (orthogonal for unit normals),
@@ -50,6 +59,7 @@ PARALLEL_TOL = 1e-9
 C_MAX = 2.0
 C_TILT = 2.0
 PHI_NOISE = 1e-4
+C_TANGENTIAL = 0.3
 MIN_CHORD = 2.0 ** -969    # R0 below this (np.finfo(float).tiny * 2^53)
 
 
@@ -133,7 +143,7 @@ def normal_edge_c(x0, x1, n0, n1):
 
     n0, n1 are the normals at x0, x1 (normalised here).  Satisfies n0.c = n0.d and
     n1.c = -n1.d (the curve is orthogonal to n0 at t=0 and to n1 at t=1), with the
-    minimum norm, outside the degenerate cases R0-R4 of the module docstring.
+    minimum norm, outside the degenerate cases R0-R6 of the module docstring.
     """
     d, n0, n1, usable, exponent = _inputs(x0, x1, n0, n1)
     s = n0 + n1
@@ -158,6 +168,14 @@ def normal_edge_c(x0, x1, n0, n1):
     cc = np.sqrt(_dot(c, c))
     over = cc > tilt
     c = c * np.where(over, tilt / np.where(over, cc, 1.0), 1.0)[..., None]
+    # R6: the part of c across the mean normal (along the chord, or sideways) at most
+    # C_TANGENTIAL |d|
+    mean = _unit(n0 + n1)
+    along = _dot(c, mean)[..., None] * mean
+    side = c - along
+    ss = np.sqrt(_dot(side, side))
+    over = ss > C_TANGENTIAL * length
+    c = along + side * np.where(over, C_TANGENTIAL * length / np.where(over, ss, 1.0), 1.0)[..., None]
     return np.ldexp(_limit(c, d), exponent[..., None])
 
 

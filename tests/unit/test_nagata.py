@@ -1,10 +1,10 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""Edge curves (normal- and tangent-based, rules R0-R4) and patch sets of core.nagata."""
+"""Edge curves (normal- and tangent-based, rules R0-R6) and patch sets of core.nagata."""
 import numpy as np
 import pytest
 
-from core.nagata import (C_MAX, PARALLEL_TOL, QuadPatches, TriPatches, edge_points, normal_edge_c,
-                         tangent_edge_c)
+from core.nagata import (C_MAX, C_TANGENTIAL, PARALLEL_TOL, QuadPatches, TriPatches, _limit, edge_points,
+                         normal_edge_c, tangent_edge_c)
 
 
 def unit(v):
@@ -30,17 +30,24 @@ def random_rotation(rng):
 
 
 def generic_edges(rng, n):
-    """Edges whose normals are well apart and tilt towards each other (no rule applies)."""
+    """Edges whose normals are well apart and tilt towards each other by similar angles
+    (no rule applies: R6 would cap the bulge along the chord of a lopsided arc)."""
     x0 = rng.normal(size=(n, 3))
     x1 = x0 + rng.normal(size=(n, 3))
     d = x1 - x0
     base = unit(np.cross(d, rng.normal(size=(n, 3))))
     b = unit(d)
     # normals tilted against / along the chord: a convex arc, n0.d < 0 < n1.d
-    t0, t1 = rng.uniform(0.1, 0.6, n)[:, None], rng.uniform(0.1, 0.6, n)[:, None]
+    t0 = rng.uniform(0.1, 0.6, n)[:, None]
+    t1 = t0 * rng.uniform(0.9, 1.1, n)[:, None]
     n0 = unit(base - t0 * b + 0.2 * rng.normal(size=(n, 3)) * 0.1)
     n1 = unit(base + t1 * b + 0.2 * rng.normal(size=(n, 3)) * 0.1)
-    return x0, x1, n0, n1
+    # (and whose c has no more than R6's part off the mean normal)
+    c = textbook_c(x0, x1, n0, n1)
+    mean = unit(n0 + n1)
+    side = np.linalg.norm(c - dot(c, mean)[:, None] * mean, axis=1)
+    keep = side < 0.9 * C_TANGENTIAL * np.linalg.norm(d, axis=1)
+    return x0[keep], x1[keep], n0[keep], n1[keep]
 
 
 def test_generic_data_match_textbook_formula_and_orthogonality():
@@ -211,18 +218,59 @@ def test_nearly_antiparallel_normals_are_capped():
 
 
 def test_fold_back_is_prevented():
-    # the end normal turned past the chord's perpendicular: |c.d| > |d|^2 before R3
+    # the end normal turned past the chord's perpendicular: |c.d| > |d|^2 before the rules
     x0, x1 = np.zeros(3), np.array([1.0, 0, 0])
     n0 = np.array([-np.sin(0.3), 0, np.cos(0.3)])
     n1 = np.array([np.sin(1.9), 0, np.cos(1.9)])
     raw = textbook_c(x0, x1, n0, n1)
     assert abs(raw @ (x1 - x0)) > 1.0
     c = normal_edge_c(x0, x1, n0, n1)
-    np.testing.assert_allclose(abs(c @ (x1 - x0)), 1.0, rtol=1e-14)
-    np.testing.assert_allclose(unit(c), unit(raw), atol=1e-14)   # scaled, not turned
+    assert abs(c @ (x1 - x0)) <= 1.0
+    assert abs(c[1]) < 1e-15                 # still in the plane of the normals
     t = np.linspace(0, 1, 101)
     deriv = (x1 - x0 - c)[None] + 2 * c[None] * t[:, None]
     assert np.all(deriv @ (x1 - x0) >= -1e-14)
+
+
+def test_r3_scales_a_fold_back_without_turning_it():
+    # R3 alone (R6 caps a fold back of normal-based curves before it)
+    d = np.array([[1.0, 0.0, 0.0]])
+    c = np.array([[-1.5, 0.7, 0.2]])
+    limited = _limit(c, d)
+    np.testing.assert_allclose(abs(limited @ d[0]), 1.0, rtol=1e-14)
+    np.testing.assert_allclose(unit(limited), unit(c), atol=1e-14)
+
+
+def test_r6_caps_the_bulge_along_the_chord_of_lopsided_normals():
+    """R6: a triangle of gmsh_capot.brep (public gmsh benchmark, Bezier face 5) beside a
+    CAD edge that lies 0.04 mm off the face: the node normals turn by 1.1 degrees over
+    the 2.6 mm edge (0, 2), but tilt against it 0.0004 rad at one end and 0.018 rad at
+    the other.  The minimum-norm c was 0.9 |d|, mostly along the chord, and its end
+    tangent 63 degrees off the chord folded the patch at that corner (normal 179 degrees
+    off).  R6 keeps c's part along the mean normal and caps the rest at C_TANGENTIAL |d|."""
+    nodes = np.array([[-821.6996889359103, -152.5378768116145, 510.33946497025534],
+                      [-820.2346445149271, -152.72851414175454, 512.4121660555999],
+                      [-821.0677611604912, -150.3998399645076, 511.71379425261875]])
+    normals = np.array([[-0.8148096549390315, -0.1237243714640297, 0.5663722328327608],
+                        [-0.8064361204472301, -0.1164555575022614, 0.5797403615109596],
+                        [-0.8066982378638076, -0.11271735785766014, 0.5801144285957865]])
+    x0, x1, n0, n1 = nodes[0], nodes[2], normals[0], normals[2]
+    d = x1 - x0
+    raw = textbook_c(x0, x1, n0, n1)
+    assert np.linalg.norm(raw) > 0.85 * np.linalg.norm(d)
+    c = normal_edge_c(x0, x1, n0, n1)
+    mean = unit(n0 + n1)
+    side = c - (c @ mean) * mean
+    assert np.linalg.norm(side) == pytest.approx(C_TANGENTIAL * np.linalg.norm(d), rel=1e-12)
+    assert c @ mean == pytest.approx(raw @ mean, rel=1e-9)
+    # the patch no longer folds: its normal stays within 2 degrees of the flat triangle's
+    p = TriPatches.from_normals(nodes[None], normals[None])
+    g = np.linspace(0, 1, 21)
+    u, v = (a.ravel() for a in np.meshgrid(g, g))
+    keep = v <= u
+    _, _, _, n = p.evaluate(u[keep], v[keep], derivatives=True)
+    flat = unit(np.cross(nodes[1] - nodes[0], nodes[2] - nodes[0]))
+    assert np.degrees(np.arccos(np.clip(n[0] @ flat, -1, 1))).max() < 2.0
 
 
 def test_edge_points():

@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from core import convert
 from core.model import ContactModel, dumps, loads
-from core.nagata import C_MAX, C_TILT, PHI_NOISE, QuadPatches, TriPatches, normal_edge_c, tangent_edge_c
+from core.nagata import C_MAX, C_TANGENTIAL, C_TILT, PHI_NOISE, QuadPatches, TriPatches, normal_edge_c, tangent_edge_c
 
 SETTINGS = settings(max_examples=75, deadline=None, database=None)   # no .hypothesis folder in the tree
 
@@ -64,7 +64,11 @@ def test_normal_c_is_finite_bounded_and_solves_its_equations(e):
     u0, u1 = (n / max(np.linalg.norm(n), 1e-300) for n in (n0, n1))
     turn = np.linalg.norm(np.cross(u0, u1))
     bend = C_TILT * (abs(u0 @ d) + abs(u1 @ d) + length * turn) + C_MAX * length * min(1.0, (turn / PHI_NOISE) ** 2)
-    free = (np.linalg.norm(c) < min(C_MAX * length, bend) * (1 - 1e-9)) and abs(c @ d) < (d @ d) * (1 - 1e-9)
+    mean = u0 + u1
+    mean = mean / max(np.linalg.norm(mean), 1e-300)
+    side = np.linalg.norm(c - (c @ mean) * mean)           # R6's part of c
+    free = (np.linalg.norm(c) < min(C_MAX * length, bend) * (1 - 1e-9) and abs(c @ d) < (d @ d) * (1 - 1e-9)
+            and side < C_TANGENTIAL * length * (1 - 1e-9))
     if free and np.any(c != 0):
         tol = 1e-11 * (np.linalg.norm(c) + length)
         assert abs(n0 @ c - n0 @ d) <= tol
