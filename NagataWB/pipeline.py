@@ -19,6 +19,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from core.surfaces import angle_deg
+from NagataWB.meshing import meshplan
 
 
 @dataclass
@@ -684,7 +685,7 @@ class _Plan:
                 n = max(boundary, sizing.size_map_patches(face_plans[fi]["size_map"], self.shape.Faces[fi - 1].Area))
             elif face_plans[fi].get("size"):
                 h = face_plans[fi]["size"]
-                n = max(boundary, int(2.3 * self.shape.Faces[fi - 1].Area / (h * h)))
+                n = max(boundary, int(meshplan.free_mesh_elements(self.shape.Faces[fi - 1].Area, h)))
             else:
                 n = 2 * boundary
             per_face[fi] = n

@@ -597,12 +597,12 @@ CANDIDATE_EXCESS = 25.0
 
 def _near_plan(fm, face, plan, boundary_count):
     """Whether a face's mesh has at most CANDIDATE_EXCESS times the elements its plan
-    asks (its boundary segments, or 2.3 area / size^2, as the pipeline estimates a free
-    face); a plan with no size (a map, a grading) says nothing against it."""
+    asks (its boundary segments, or meshplan.free_mesh_elements, as the pipeline
+    estimates a free face); a plan with no size (a map, a grading) says nothing against it."""
     size = plan.get("size")
     if not size:
         return True
-    planned = max(1.0, boundary_count, 2.3 * face.Area / (size * size))
+    planned = max(1.0, boundary_count, meshplan.free_mesh_elements(face.Area, size))
     return len(fm.tri) + len(fm.quad) <= CANDIDATE_EXCESS * planned
 
 

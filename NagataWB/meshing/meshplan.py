@@ -21,6 +21,16 @@ A structured face must have 3 or 4 sides; other faces are treated as unstructure
 """
 
 
+# triangles of a free mesh of element size h per h^2 of area (equilateral ones: 4/sqrt(3),
+# about 2.3); quads are about half as many, so this is the upper estimate
+FREE_ELEMENTS_PER_AREA = 2.3
+
+
+def free_mesh_elements(area, size):
+    """Elements a free mesh of element size `size` puts on `area` (an estimate)."""
+    return FREE_ELEMENTS_PER_AREA * area / (size * size)
+
+
 class PlanError(ValueError):
     """The face description is inconsistent (unknown edge, bad multiple, ...)."""
 
