@@ -482,6 +482,42 @@ def slit_plate(size=10.0, slit=4.0):
     return _checked(face.generalFuse([cut])[0], "slit_plate")
 
 
+def edge_off_face(lift=0.05, bump=3.0, size=40.0):
+    """A free-form face (a B-spline saddle of `size`, `bump` high) whose boundary leaves
+    its surface: two of its four edges rise linearly to `lift` off the surface at one
+    corner (0.05 mm on 40 mm), and the face's tolerance is raised to make it valid, as
+    files written with a loose tolerance are (gmsh_capot.brep's edges lie up to 0.06 mm
+    off its Bezier faces)."""
+    V, Part = _fc()
+    surface = Part.BSplineSurface()
+    half = 0.5 * size
+    surface.interpolate([[V(half * i, half * j, bump * ((i - 1) ** 2 - 0.5 * (j - 1) ** 2))
+                          for j in range(3)] for i in range(3)])
+    corners = [surface.value(u, v) for u, v in ((0.05, 0.05), (0.95, 0.05), (0.95, 0.95), (0.05, 0.95))]
+    up = surface.normal(0.95, 0.95) * lift
+    edges = []
+    for k in range(4):
+        a, b = corners[k], corners[(k + 1) % 4]
+        points = []
+        for i in range(21):
+            t = i / 20.0
+            x = a * (1 - t) + b * t
+            x = surface.value(*surface.parameter(x))
+            if k in (1, 2):               # the two edges at corner 2 rise towards it
+                x = x + up * (t if k == 1 else 1 - t)
+            points.append(x)
+        curve = Part.BSplineCurve()
+        curve.interpolate(points)
+        edges.append(curve.toShape())
+    wire = Part.Wire(edges)
+    face = Part.Face(surface, wire)
+    if face.Area < 1e-9 * size * size:
+        face = Part.Face(surface, wire.reversed())
+    face.validate()
+    face.fixTolerance(1.5 * lift)
+    return _checked(face, "edge_off_face")
+
+
 DEGENERATE = {
     "sphere": sphere,
     "hemisphere": hemisphere,
@@ -497,4 +533,5 @@ DEGENERATE = {
     "loose_faces_sewable": loose_faces_sewable,
     "loose_faces_gap": loose_faces_gap,
     "slit_plate": slit_plate,
+    "edge_off_face": edge_off_face,
 }

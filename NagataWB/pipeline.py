@@ -209,6 +209,8 @@ def convert(source, options=None, name=None):
               "orientation_errors": bad_orient, "max_patch_normal_vs_corner_deg": worst_orient,
               # shared mesh edges whose faces' curves differed, given their mean curve
               "averaged_edges": plan.averaged_edges,
+              # mesh edges whose curves were flattened where a patch corner folded
+              "straightened_edges": plan.straightened_edges,
               "refine_passes": plan.passes, "preparation": prep,
               "refinement_stopped": refinement_stopped,
               "status": "ok" if not failed else "failed"}
@@ -284,7 +286,8 @@ def shape_topology(shape):
 
 
 # a failed face whose CAD edges lie off its surface by this share of its largest distance
-# error or more is reported as failed by that gap
+# error or more, a gap that alone uses this share of a tolerance, is reported as failed
+# by that gap
 BOUNDARY_GAP_SHARE = 0.5
 # a patch normal this far from the surface's is a fold of the patch, not an approximation error
 FOLD_DEG = 30.0
@@ -338,6 +341,7 @@ class _Plan:
         self.frozen = set()      # faces whose refinement stopped helping
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
         self.averaged_edges = 0  # shared mesh edges given their faces' mean curve (last pass)
+        self.straightened_edges = 0  # mesh edges whose curves were flattened at a folding corner
         # free-form faces: meshed freely (triangles) at the sizes their curvature asks for,
         # a size map refined where the patches miss (sizing.freeform_size_map)
         # free-form faces swept along a straight line: grids graded along the profile
@@ -793,6 +797,7 @@ class _Plan:
         self._join_edges(asm, mesh)
         model = asm.build(source=self.name, tolerance=self.options.tolerance_dict(), flip=self.options.flip)
         self.averaged_edges = asm.averaged_edges
+        self.straightened_edges = asm.straightened_edges
         return model
 
     def _nodes_on_faces(self, mesh):
@@ -1000,6 +1005,19 @@ class _Plan:
                 worst = max(worst, (surface.value(*surface.parameter(x)) - x).Length)
         return worst
 
+    def _gap_explains(self, fi, offset, measured):
+        """Whether a gap of `offset` between the face and its edges accounts for its miss:
+        it is most of the face's distance error, and alone it would use up a good share of
+        a tolerance (the slope it forces over the face's mean element, or the distance)."""
+        if offset < BOUNDARY_GAP_SHARE * (measured.get("max_distance") or math.inf):
+            return False
+        opt = self.options
+        patches = max(1, self.patch_counts.get(fi, 1))
+        element = math.sqrt(self.shape.Faces[fi - 1].Area / patches)
+        slope_deg = math.degrees(math.atan2(offset, element))
+        return ((opt.normal_deg is not None and slope_deg >= BOUNDARY_GAP_SHARE * opt.normal_deg)
+                or (opt.distance is not None and offset >= BOUNDARY_GAP_SHARE * opt.distance))
+
     def face_records(self, face_map, prep):
         records = []
         flipped_faces = set(prep.get("flipped_faces", ())) if isinstance(prep, dict) else set()
@@ -1029,7 +1047,7 @@ class _Plan:
             elif records[-1]["status"] == "failed":
                 offset = self.boundary_offset(fi)
                 records[-1]["boundary_offset"] = offset
-                if offset >= BOUNDARY_GAP_SHARE * (meas.get("max_distance") or math.inf):
+                if self._gap_explains(fi, offset, meas):
                     records[-1]["reason"] = (
                         "its CAD edges lie up to %.3g off its surface (a gap in the file): the "
                         "patches follow the edges, so the errors beside them are the file's" % offset)

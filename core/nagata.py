@@ -60,6 +60,7 @@ C_MAX = 2.0
 C_TILT = 2.0
 PHI_NOISE = 1e-4
 C_TANGENTIAL = 0.3
+CORNER_TURN_SHARE = 0.1    # see inverted_corners
 MIN_CHORD = 2.0 ** -969    # R0 below this (np.finfo(float).tiny * 2^53)
 
 
@@ -221,6 +222,35 @@ def edge_points(x0, x1, c, t):
 # Edge order of SEED.md section 2: which corner pairs each c belongs to.
 TRI_EDGES = ((0, 1), (1, 2), (0, 2))           # c1: 12, c2: 23, c3: 13
 QUAD_EDGES = ((0, 1), (1, 2), (3, 2), (0, 3))  # c1: 12, c2: 23, c3: 43, c4: 14
+
+
+def inverted_corners(nodes, c, normals, edges):
+    """(P, k) True where a patch corner folds: the edge curves leaving the corner turn
+    about its normal by less than CORNER_TURN_SHARE of the angle their chords make, or
+    cross over each other.  A sliver whose curved sides bulge as much as its corner
+    angle does this (an ear of three nodes on a curved boundary: the arc's tangent runs
+    along the chord, and the patch has no normal at that corner; a skewed grid cell
+    beside a curved edge).  nodes, c, normals: (P, k, 3) in SEED.md order; edges:
+    TRI_EDGES or QUAD_EDGES.  A collapsed side (an apex quad's) is never flagged."""
+    nodes, c, normals = (np.asarray(a, dtype=float) for a in (nodes, c, normals))
+    k = nodes.shape[1]
+    leaving = {}
+    for e, (i, j) in enumerate(edges):
+        d = nodes[:, j] - nodes[:, i]
+        leaving[(i, j)] = (d - c[:, e], d)          # x'(0): from i towards j
+        leaving[(j, i)] = (-(d + c[:, e]), -d)      # -x'(1): from j towards i
+
+    def turn(a, b, n):
+        return np.arctan2(_dot(np.cross(a, b), n), _dot(a, b))
+
+    out = np.zeros(nodes.shape[:2], dtype=bool)
+    for v in range(k):
+        t_next, d_next = leaving[(v, (v + 1) % k)]
+        t_prev, d_prev = leaving[(v, (v - 1) % k)]
+        n = normals[:, v]
+        chord = turn(d_next, d_prev, n)
+        out[:, v] = (chord > 0) & (turn(t_next, t_prev, n) < CORNER_TURN_SHARE * chord)
+    return out
 
 # Points per evaluation block (patches x points of each): a block's work arrays stay in
 # the L2 cache, which is what makes the in-place arithmetic below fast.
@@ -527,3 +557,29 @@ class QuadPatches(PatchSet):
 
 def patch_class(kind):
     return {"tri": TriPatches, "quad": QuadPatches}[kind]
+
+
+# where folded_inside looks: a 5 x 5 grid of local coordinates kept off the corners
+FOLD_GRID = np.linspace(0.02, 0.98, 5)
+
+
+def folded_inside(patches):
+    """(P,) True where a patch's own normal points against the mean of its corner normals
+    somewhere on a grid of points inside it, while its flat element does not (a sliver
+    whose curved side crosses the side across it: a tapered grid cell along a curved CAD
+    edge of gmsh_Top.brep, 0.035 mm wide where that edge bulges 0.023 mm).  An element
+    turned over as a whole is the mesh's, not its curves', and is not flagged."""
+    if len(patches) == 0:
+        return np.zeros(0, dtype=bool)
+    u, v = (a.ravel() for a in np.meshgrid(FOLD_GRID, FOLD_GRID))
+    if patches.kind == "tri":
+        u, v = u[v <= u], v[v <= u]
+    mean = patches.normals.sum(axis=1)
+    x = patches.nodes
+    if patches.kind == "tri":
+        flat = np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])
+    else:
+        flat = np.cross(x[:, 2] - x[:, 0], x[:, 3] - x[:, 1])
+    _, n = patches.position_normal(u, v)
+    against = (np.einsum("pkd,pd->pk", n, mean) <= 0).any(axis=1)
+    return against & (_dot(flat, mean) > 0)

@@ -344,6 +344,12 @@ def fix_ears(tri, tri_uv, quad, quad_uv, runs):
             y = [v for v in tri[o] if v not in (a, b)][0]
             uv_of = {v: w for v, w in zip(el, tri_uv[t])}
             uv_of.update({v: w for v, w in zip(tri[o], tri_uv[o])})
+            # only where the two triangles make a convex quad: else a new one turns over
+            # (an ear across a concave chord, measured on gmsh's Block.stp)
+            before = _signed_area(uv_of[x], uv_of[a], uv_of[b])
+            if min(_signed_area(uv_of[x], uv_of[a], uv_of[y]) * before,
+                   _signed_area(uv_of[x], uv_of[y], uv_of[b]) * before) <= 0:
+                continue
             tri[t], tri[o] = (x, a, y), (x, y, b)
             tri_uv[t] = np.array([uv_of[x], uv_of[a], uv_of[y]])
             tri_uv[o] = np.array([uv_of[x], uv_of[y], uv_of[b]])
@@ -354,6 +360,11 @@ def fix_ears(tri, tri_uv, quad, quad_uv, runs):
     tri = np.array(tri, np.int64).reshape(-1, 3)
     tri_uv = np.array(tri_uv, float).reshape(-1, 3, 2)
     return tri, tri_uv, quad[keep_q], quad_uv[keep_q]
+
+
+def _signed_area(p, q, r):
+    """Twice the signed area of the (u, v) triangle p, q, r."""
+    return float((q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0]))
 
 
 def reflex_quads(points, quad, flat_deg=175.0):

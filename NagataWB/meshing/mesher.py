@@ -1105,7 +1105,8 @@ class _FaceBuilder:
             # (planes only: measured on loose Bezier faces, the repair made a curved face's
             # free mesh worse, 0.053 -> 0.108 deg)
             tri, tri_uv, quad, quad_uv = boundary.fix_ears(tri, tri_uv, quad, quad_uv, self.smooth_runs[fi])
-            tri, tri_uv, quad, quad_uv, _, _ = _orient(tri, tri_uv, quad, quad_uv, allp, face)
+            # (what still opposes the normal after the repair is what counts as a fold)
+            tri, tri_uv, quad, quad_uv, _, against = _orient(tri, tri_uv, quad, quad_uv, allp, face)
         # a free mesh's non-convex (or flat-cornered) quad folds inside its patch: two
         # triangles (a grid's flat quads at a cusp are the geometry's and converge)
         bad, corner = boundary.reflex_quads(allp, quad)

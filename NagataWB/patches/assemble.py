@@ -110,38 +110,126 @@ def _apex_fix(surface, nodes, conn, normals, size):
     return out
 
 
-def _average_shared_curves(built, n_nodes, size):
+def _mesh_edges(built, n_nodes):
+    """Every patch side of the built blocks, grouped by mesh edge: where (U, 3) rows of
+    (block, patch, edge slot) and group (U,) the undirected mesh edge of each row, with
+    the group count; the collapsed side of an apex quad [P, B, C, P] is a point and left out."""
+    codes, where = [], []
+    for b, (kind, conn, _, c, _) in enumerate(built):
+        pairs = TRI_EDGES if kind == "tri" else QUAD_EDGES
+        for e, (i, j) in enumerate(pairs):
+            lo, hi = np.minimum(conn[:, i], conn[:, j]), np.maximum(conn[:, i], conn[:, j])
+            real = np.flatnonzero(lo != hi)
+            codes.append(lo[real].astype(np.int64) * n_nodes + hi[real])
+            where.append(np.column_stack([np.full(len(real), b), real, np.full(len(real), e)]))
+    if not codes:
+        return np.zeros((0, 3), np.int64), np.zeros(0, np.int64), 0
+    _, group = np.unique(np.concatenate(codes), return_inverse=True)
+    group = group.ravel()
+    return np.concatenate(where), group, int(group.max(initial=-1)) + 1
+
+
+def _average_shared_curves(built, edges, size):
     """Mesh edges whose patches still disagree on their curve get the mean of their c
     (modified in place), so the surface stays watertight; returns how many there were.
     The joins make shared edges identical where a mesh edge runs along its CAD edge's
     nodes; on the housing top three mesh edges between faces did not (gaps up to 1.3 mm
     on a 5 mm chord), and verification measures what the mean does to each face."""
-    codes, cs, where = [], [], []
-    for b, (kind, conn, _, c, _) in enumerate(built):
-        pairs = TRI_EDGES if kind == "tri" else QUAD_EDGES
-        for e, (i, j) in enumerate(pairs):
-            lo, hi = np.minimum(conn[:, i], conn[:, j]), np.maximum(conn[:, i], conn[:, j])
-            real = np.flatnonzero(lo != hi)          # (a collapsed apex side is a point)
-            codes.append(lo[real].astype(np.int64) * n_nodes + hi[real])
-            cs.append(c[real, e])
-            where.append(np.column_stack([np.full(len(real), b), real, np.full(len(real), e)]))
-    if not codes:
+    where, group, n_groups = edges
+    if not n_groups:
         return 0
-    codes, cs, where = np.concatenate(codes), np.concatenate(cs), np.concatenate(where)
-    _, inverse, counts = np.unique(codes, return_inverse=True, return_counts=True)
-    inverse = inverse.ravel()
-    mean = np.zeros((len(counts), 3))
-    np.add.at(mean, inverse, cs)
+    cs = _gather(built, where)
+    counts = np.bincount(group, minlength=n_groups)
+    mean = np.zeros((n_groups, 3))
+    np.add.at(mean, group, cs)
     mean /= counts[:, None]
-    spread = np.zeros(len(counts))
-    np.maximum.at(spread, inverse, np.abs(cs - mean[inverse]).max(axis=1))
+    spread = np.zeros(n_groups)
+    np.maximum.at(spread, group, np.abs(cs - mean[group]).max(axis=1))
     bad = (counts > 1) & (spread > 1e-12 * size)
     if not bad.any():
         return 0
-    for row in np.flatnonzero(bad[inverse]):
-        b, p, e = where[row]
-        built[b][3][p, e] = mean[inverse[row]]
+    rows = np.flatnonzero(bad[group])
+    _scatter(built, where[rows], mean[group[rows]])
     return int(bad.sum())
+
+
+def _gather(built, where):
+    """c of the rows (block, patch, edge slot) of where, (U, 3)."""
+    out = np.empty((len(where), 3))
+    for b in np.unique(where[:, 0]):
+        rows = where[:, 0] == b
+        out[rows] = built[b][3][where[rows, 1], where[rows, 2]]
+    return out
+
+
+def _scatter(built, where, values):
+    for b in np.unique(where[:, 0]):
+        rows = where[:, 0] == b
+        built[b][3][where[rows, 1], where[rows, 2]] = values[rows]
+
+
+# halvings of a folding patch's curves before they are made straight
+STRAIGHTEN_STEPS = 6
+
+
+def _straighten_folds(built, edges, nodes):
+    """Patches that fold because of their curves (core.nagata: a corner whose edge curves
+    cross over each other, inverted_corners; or a normal against the corners' inside the
+    patch, folded_inside) get the c of those edges (every edge of a patch folded inside)
+    halved, on every patch sharing them (so the surface stays watertight), until none
+    folds, and 0 (straight edges) after STRAIGHTEN_STEPS halvings.  Each pass checks
+    only the patches touching what the last one changed.  Returns how many mesh edges
+    were changed."""
+    from core.nagata import QuadPatches, TriPatches, folded_inside, inverted_corners
+    where, group, n_groups = edges
+    if not n_groups:
+        return 0
+    # the mesh edge of each (patch, edge slot) of each block; -1 for a collapsed side
+    slot_groups = []
+    for b, (kind, conn, _, _, _) in enumerate(built):
+        g = np.full((len(conn), len(TRI_EDGES if kind == "tri" else QUAD_EDGES)), -1, np.int64)
+        rows = where[:, 0] == b
+        g[where[rows, 1], where[rows, 2]] = group[rows]
+        slot_groups.append(g)
+    changed = np.zeros(n_groups, bool)
+    touched = None                       # mesh edges changed by the last pass
+    for step in range(STRAIGHTEN_STEPS + 1):
+        marked = np.zeros(n_groups, bool)
+        for b, (kind, conn, normals, c, _) in enumerate(built):
+            if not len(conn):
+                continue
+            g = slot_groups[b]
+            look = np.arange(len(conn)) if touched is None else np.flatnonzero(
+                (touched[g] & (g >= 0)).any(axis=1))
+            if not len(look):
+                continue
+            pairs = TRI_EDGES if kind == "tri" else QUAD_EDGES
+            x, cl, nl = nodes[conn[look]], c[look], normals[look]
+            corner = inverted_corners(x, cl, nl, pairs)
+            # the two edge slots at each corner
+            at_corner = np.array([[e for e, pair in enumerate(pairs) if v in pair]
+                                  for v in range(conn.shape[1])], np.int64)
+            p, v = np.nonzero(corner)
+            for pick in (0, 1):
+                gg = g[look[p], at_corner[v, pick]]
+                marked[gg[gg >= 0]] = True
+            cls = TriPatches if kind == "tri" else QuadPatches
+            inside = folded_inside(cls(x, cl, nl))
+            gg = g[look[inside]].ravel()
+            marked[gg[gg >= 0]] = True
+        rows = np.flatnonzero(marked[group])
+        values = _gather(built, where[rows])
+        # (straight edges are left out: nothing to halve)
+        curved = np.zeros(n_groups, bool)
+        curved[group[rows[np.abs(values).max(axis=1) > 0]]] = True
+        keep = curved[group[rows]]
+        if not keep.any():
+            break
+        factor = 0.5 if step < STRAIGHTEN_STEPS else 0.0
+        _scatter(built, where[rows[keep]], factor * values[keep])
+        changed |= curved
+        touched = curved
+    return int(changed.sum())
 
 
 class Assembly:
@@ -234,7 +322,9 @@ class Assembly:
             for e, (i, j) in enumerate(pairs):
                 c[:, e] = self._edge_c(conn[:, i], conn[:, j], normals[:, i], normals[:, j])
             built.append((kind, conn, normals, c, owner))
-        self.averaged_edges = _average_shared_curves(built, len(self.nodes), self.size)
+        edges = _mesh_edges(built, len(self.nodes))
+        self.averaged_edges = _average_shared_curves(built, edges, self.size)
+        self.straightened_edges = _straighten_folds(built, edges, self.nodes)
         for kind, conn, normals, c, owner in built:
             model.add_patches(kind, conn, normals, c, owner)
         return model

@@ -87,6 +87,9 @@ CASES = {
     # a wire OCC cannot order crashed the whole input (exit 3); now that face's
     # parameter-plane routes are skipped and gmsh meshes it
     "slit_plate": Case(closed=False),
+    # its edges 0.05 mm off the surface at one corner: the patches follow the edges, the
+    # face misses the tolerance there and says the gap is the file's
+    "edge_off_face": Case(closed=False, exit_code=1, failed=(1,)),
 }
 # converted once more with --elements quad: the faces where quads meet a pole or apex
 QUAD_CASES = {
@@ -176,6 +179,18 @@ def _params(cases):
 @pytest.mark.parametrize("name", _params(CASES))
 def test_degenerate_model(name):
     _check(name, CASES[name])
+
+
+def test_a_face_whose_edges_leave_its_surface_is_failed_by_that_gap():
+    """The report measures how far the face's edges lie off its surface and names that
+    gap as the reason; a face whose edges lie on it converts."""
+    result, _ = _check("edge_off_face", CASES["edge_off_face"])
+    face = result.report["faces"][0]
+    assert face["boundary_offset"] == pytest.approx(0.05, rel=0.02)
+    assert "gap in the file" in face["reason"] and "0.05" in face["reason"]
+    assert face["measured"]["max_distance"] == pytest.approx(0.05, rel=0.05)
+    on = convert(models.edge_off_face(lift=0.0), Options())
+    assert on.exit_code == 0 and "reason" not in on.report["faces"][0]
 
 
 @pytest.mark.parametrize("name", _params(QUAD_CASES))

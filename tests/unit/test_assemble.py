@@ -42,3 +42,55 @@ def test_agreeing_shared_edge_is_left_alone():
     model = asm.build()
     ca, cb = _shared_c(model)
     assert np.array_equal(ca, cb) and asm.averaged_edges == 0
+
+
+def test_a_folding_ear_corner_gets_straighter_curves_on_both_sides():
+    """An ear (three nodes on a curved boundary, gmsh's Block.stp planes) whose side A-B
+    bows towards its chord A-C: its curve leaves A along the chord, the corner folds.
+    Both edges at that corner are halved until it no longer does, on every patch that
+    shares them (the neighbour across A-B keeps the same curve)."""
+    from core.nagata import inverted_corners
+    from NagataWB.patches.assemble import _mesh_edges, _straighten_folds
+    nodes = np.array([[0.0, 0.0, 0.0], [1.0, 0.05, 0.0], [2.0, 0.0, 0.0], [0.5, 1.0, 0.0]])
+    up = np.tile([0.0, 0.0, 1.0], (2, 3, 1))
+    conn = np.array([[0, 2, 1], [0, 1, 3]])     # the ear A, C, B and a neighbour A, B, D
+    c = np.zeros((2, 3, 3))
+    c[0, 2] = c[1, 0] = [0.0, 0.1, 0.0]          # A-B bows towards the chord
+    c[0, 1] = [0.0, -0.1, 0.0]                   # C-B too
+    assert inverted_corners(nodes[conn], c, up, TRI_EDGES)[0].any()
+    built = [("tri", conn, up, c, np.array([1, 2]))]
+    changed = _straighten_folds(built, _mesh_edges(built, len(nodes)), nodes)
+    assert changed == 2
+    assert not inverted_corners(nodes[conn], c, up, TRI_EDGES).any()
+    assert np.array_equal(c[0, 2], c[1, 0]) and 0 < np.linalg.norm(c[0, 2]) < 0.1
+
+
+def test_sound_corners_are_left_alone():
+    from NagataWB.patches.assemble import _mesh_edges, _straighten_folds
+    nodes = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])
+    conn = np.array([[0, 1, 2]])
+    c = np.zeros((1, 3, 3))
+    c[0, 1] = [-0.1, -0.1, 0.0]                  # the hypotenuse bulges outwards
+    built = [("tri", conn, np.tile([0.0, 0.0, 1.0], (1, 3, 1)), c, np.array([1]))]
+    before = c.copy()
+    assert _straighten_folds(built, _mesh_edges(built, len(nodes)), nodes) == 0
+    assert np.array_equal(c, before)
+
+
+def test_a_sliver_cell_folded_inside_by_its_curved_side_is_straightened():
+    """A tapered grid cell along a curved CAD edge (gmsh_Top.brep's cylinder 119: 11.5 mm
+    long, 0.035 to 0.096 mm wide) whose long side bulges 0.1 into it: the side crosses
+    the one across it and the patch's normal turns over inside it, not at a corner."""
+    from core.nagata import QuadPatches, folded_inside
+    from NagataWB.patches.assemble import _mesh_edges, _straighten_folds
+    nodes = np.array([[0.0, 0.0, 0.0], [11.5, 0.0, 0.0], [11.5, 0.035, 0.0], [0.0, 0.096, 0.0]])
+    conn = np.array([[0, 1, 2, 3]])
+    up = np.tile([0.0, 0.0, 1.0], (1, 4, 1))
+    c = np.zeros((1, 4, 3))
+    c[0, 0] = [0.0, -0.4, 0.0]                   # side 0-1 bulges -c/4 = 0.1 into the cell
+    assert folded_inside(QuadPatches(nodes[conn], c, up))[0]
+    assert not folded_inside(QuadPatches(nodes[conn], np.zeros_like(c), up))[0]
+    built = [("quad", conn, up, c, np.array([1]))]
+    assert _straighten_folds(built, _mesh_edges(built, len(nodes)), nodes) == 1
+    assert not folded_inside(QuadPatches(nodes[conn], c, up))[0]
+    assert 0 < np.linalg.norm(c[0, 0]) < 0.4
