@@ -16,6 +16,9 @@ Rules, in the order they are applied:
 - a mesh edge whose two faces' curves still differ (one that does not run along its CAD
   edge's node list) gets their mean c, so the surface is watertight; the report counts
   them (totals averaged_edges) and verification measures the result;
+- a patch that folds because of its curves (a corner whose curves cross, a normal turned
+  over inside it) gets those mesh edges' c halved, on every patch sharing them, until
+  it no longer folds (totals straightened_edges; see _straighten_folds);
 - c is computed once per undirected mesh edge and per normal pair, in one canonical
   direction, so two patches sharing an edge get bit-identical curves.
 """
