@@ -183,6 +183,11 @@ def convert(source, options=None, name=None):
             break
         refinement_run = dict(plan.refinement)
         plan.refine(failing)
+    # patches that still fold because of their curves get straighter ones; the faces
+    # that changed are measured again (verify skips the others)
+    plan.straightened_edges = assemble.straighten_folds(model)
+    if plan.straightened_edges:
+        plan.verify(model, verify)
     gap, boundary, nonmanifold = verify.edge_gaps(model)
     bad_orient, worst_orient = verify.orientation_errors(model)
     timer.lap("verify")
@@ -341,7 +346,7 @@ class _Plan:
         self.frozen = set()      # faces whose refinement stopped helping
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
         self.averaged_edges = 0  # shared mesh edges given their faces' mean curve (last pass)
-        self.straightened_edges = 0  # mesh edges whose curves were flattened at a folding corner
+        self.straightened_edges = 0  # mesh edges whose curves were straightened where patches folded
         # free-form faces: meshed freely (triangles) at the sizes their curvature asks for,
         # a size map refined where the patches miss (sizing.freeform_size_map)
         # free-form faces swept along a straight line: grids graded along the profile
@@ -797,7 +802,6 @@ class _Plan:
         self._join_edges(asm, mesh)
         model = asm.build(source=self.name, tolerance=self.options.tolerance_dict(), flip=self.options.flip)
         self.averaged_edges = asm.averaged_edges
-        self.straightened_edges = asm.straightened_edges
         return model
 
     def _nodes_on_faces(self, mesh):

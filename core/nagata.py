@@ -61,6 +61,7 @@ C_TILT = 2.0
 PHI_NOISE = 1e-4
 C_TANGENTIAL = 0.3
 CORNER_TURN_SHARE = 0.1    # see inverted_corners
+STRAIGHT_TURN = 1e-6       # rad: a corner's tangents this close to opposite run straight on
 MIN_CHORD = 2.0 ** -969    # R0 below this (np.finfo(float).tiny * 2^53)
 
 
@@ -227,7 +228,7 @@ QUAD_EDGES = ((0, 1), (1, 2), (3, 2), (0, 3))  # c1: 12, c2: 23, c3: 43, c4: 14
 def inverted_corners(nodes, c, normals, edges):
     """(P, k) True where a patch corner folds: the edge curves leaving the corner turn
     about its normal by less than CORNER_TURN_SHARE of the angle their chords make, or
-    cross over each other.  A sliver whose curved sides bulge as much as its corner
+    cross over each other, or turn by pi or more (straight on, or reflex).  A sliver whose curved sides bulge as much as its corner
     angle does this (an ear of three nodes on a curved boundary: the arc's tangent runs
     along the chord, and the patch has no normal at that corner; a skewed grid cell
     beside a curved edge).  nodes, c, normals: (P, k, 3) in SEED.md order; edges:
@@ -249,7 +250,13 @@ def inverted_corners(nodes, c, normals, edges):
         t_prev, d_prev = leaving[(v, (v - 1) % k)]
         n = normals[:, v]
         chord = turn(d_next, d_prev, n)
-        out[:, v] = (chord > 0) & (turn(t_next, t_prev, n) < CORNER_TURN_SHARE * chord)
+        tangent = turn(t_next, t_prev, n)
+        # an obtuse corner's tangents may turn past pi (reflex: the corner's normal turns
+        # over); at pi the boundary runs straight on through the corner (an ear's middle
+        # node, both sides on one smooth CAD edge): no normal there, and the patch folds
+        # beside it (180 deg measured on an OpenCASCADE-triangulated disc)
+        tangent = np.where((tangent < 0) & (chord > 0.5 * np.pi), tangent + 2 * np.pi, tangent)
+        out[:, v] = (chord > 0) & ((tangent < CORNER_TURN_SHARE * chord) | (tangent > np.pi - STRAIGHT_TURN))
     return out
 
 # Points per evaluation block (patches x points of each): a block's work arrays stay in

@@ -287,6 +287,10 @@ def _unit(v):
     return v / np.where(n > 0, n, 1.0)
 
 
+# rounds of ear swaps (a swap can leave a new ear beside it)
+EAR_ROUNDS = 8
+
+
 def fix_ears(tri, tri_uv, quad, quad_uv, runs):
     """Elements that hold two consecutive boundary segments of one smooth CAD edge (an
     "ear" at the node between them) have parallel sides there once both follow the edge's
@@ -324,21 +328,25 @@ def fix_ears(tri, tri_uv, quad, quad_uv, runs):
     tri += new_tri
     tri_uv += new_tri_uv
     keep_q = np.array(keep_q, bool)
-    # triangle ears: flip the edge opposite the ear node with the triangle across it
-    for _ in range(2):
+    # triangle ears: flip the edge opposite the ear node with the triangle across it, all
+    # the ears apart from each other in one round (two rounds of one swap each left ears
+    # on a disc triangulated by OpenCASCADE: its patches folded at them)
+    for _ in range(EAR_ROUNDS):
         by_edge = {}
         for t, el in enumerate(tri):
             for j in range(3):
                 by_edge.setdefault(frozenset((el[j], el[(j + 1) % 3])), []).append(t)
-        changed = False
+        touched = set()
         for t in range(len(tri)):
+            if t in touched:
+                continue
             el = tri[t]
             k = ear_corner(el)
             if k is None:
                 continue
             x, a, b = el[k], el[(k + 1) % 3], el[(k + 2) % 3]
             other = [o for o in by_edge.get(frozenset((a, b)), ()) if o != t]
-            if len(other) != 1:
+            if len(other) != 1 or other[0] in touched:
                 continue
             o = other[0]
             y = [v for v in tri[o] if v not in (a, b)][0]
@@ -353,9 +361,8 @@ def fix_ears(tri, tri_uv, quad, quad_uv, runs):
             tri[t], tri[o] = (x, a, y), (x, y, b)
             tri_uv[t] = np.array([uv_of[x], uv_of[a], uv_of[y]])
             tri_uv[o] = np.array([uv_of[x], uv_of[y], uv_of[b]])
-            changed = True
-            break
-        if not changed:
+            touched.update((t, o))
+        if not touched:
             break
     tri = np.array(tri, np.int64).reshape(-1, 3)
     tri_uv = np.array(tri_uv, float).reshape(-1, 3, 2)

@@ -1321,16 +1321,27 @@ def _orient(tri, tri_uv, quad, quad_uv, nodes, face):
     graph = coo_matrix((np.where(same, 2, 1), (e1, e2)), shape=(total, total)).tocsr()
     graph = graph + graph.T
     n_comp, label = connected_components(graph, directed=False)
-    relative = np.zeros(total, bool)         # orientation against its component's root
-    for c in range(n_comp):
-        root = int(np.flatnonzero(label == c)[0])
+    # a spanning tree of each component: every element's parent, and whether the link to
+    # it flips the orientation; the root is its own parent
+    parent = np.arange(total)
+    flips = np.zeros(total, bool)
+    _, roots = np.unique(label, return_index=True)
+    for root in roots.tolist():
         seq, pred = breadth_first_order(graph, root, directed=False, return_predecessors=True)
-        if len(seq) < 2:
-            continue
         child = seq[1:]
-        step = np.asarray(graph[child, pred[child]]).ravel() == 2
-        for i, s_ in zip(child.tolist(), step.tolist()):
-            relative[i] = relative[pred[i]] ^ s_
+        if not len(child):
+            continue                     # an element alone
+        parent[child] = pred[child]
+        flips[child] = np.asarray(graph[child, pred[child]]).ravel() == 2
+    # orientation against the component's root: the parity of flips up the tree, by
+    # pointer jumping (log2 of the depth rounds, no loop over elements)
+    relative = flips.copy()
+    while True:
+        up = parent[parent]
+        if np.array_equal(up, parent):
+            break
+        relative ^= relative[parent]       # (a root's own is False)
+        parent = up
     # per component: flip the whole if the weighted votes of its root-consistent
     # orientation say so
     against = np.where(wrong ^ relative, -weight, weight)     # root orientation vs normal

@@ -16,9 +16,10 @@ Rules, in the order they are applied:
 - a mesh edge whose two faces' curves still differ (one that does not run along its CAD
   edge's node list) gets their mean c, so the surface is watertight; the report counts
   them (totals averaged_edges) and verification measures the result;
-- a patch that folds because of its curves (a corner whose curves cross, a normal turned
-  over inside it) gets those mesh edges' c halved, on every patch sharing them, until
-  it no longer folds (totals straightened_edges; see _straighten_folds);
+- (straighten_folds, on the model that is written) a patch that still folds because of
+  its curves (a corner whose curves cross, a normal turned over inside it) gets those
+  mesh edges' c halved, on every patch sharing them, until it no longer folds (totals
+  straightened_edges);
 - c is computed once per undirected mesh edge and per normal pair, in one canonical
   direction, so two patches sharing an edge get bit-identical curves.
 """
@@ -235,6 +236,17 @@ def _straighten_folds(built, edges, nodes):
     return int(changed.sum())
 
 
+def straighten_folds(model):
+    """_straighten_folds on a built model, in place (its c arrays); returns how many mesh
+    edges were changed.  A last resort, run on the model that is written: while passes
+    remain, a face that folds is meshed again (another route, finer), which keeps its
+    neighbours' curves; straightening changes theirs too (a coarse quarter disc's fold
+    fixed this way cost the sphere beside it 1.4 -> 11 deg)."""
+    built = [(kind, b["conn"], b["normals"], b["c"], b["face"]) for kind, b in model.blocks.items()
+             if len(b["conn"])]
+    return _straighten_folds(built, _mesh_edges(built, len(model.nodes)), model.nodes)
+
+
 class Assembly:
     """Per-face node normals and elements; resolves shared-edge curves and builds the model."""
 
@@ -327,7 +339,6 @@ class Assembly:
             built.append((kind, conn, normals, c, owner))
         edges = _mesh_edges(built, len(self.nodes))
         self.averaged_edges = _average_shared_curves(built, edges, self.size)
-        self.straightened_edges = _straighten_folds(built, edges, self.nodes)
         for kind, conn, normals, c, owner in built:
             model.add_patches(kind, conn, normals, c, owner)
         return model

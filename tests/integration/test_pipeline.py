@@ -197,14 +197,18 @@ def test_flip_turns_every_patch():
 
 def test_a_gmsh_crash_costs_faces_a_route_not_the_input(monkeypatch):
     """Every gmsh run aborts: the frustum's grids mesh without gmsh, its discs go on to
-    the route without gmsh (or are left out and reported), and the rest is converted."""
+    the route without gmsh (or are left out and reported), and the rest is converted.
+    (OpenCASCADE's triangulation of a disc leaves an ear whose patch folds at the seam
+    node, which no edge swap removes: its rim curve is straightened, and the cone beside
+    it then misses the tolerance there, 1.2 deg, instead of the disc folding.)"""
     monkeypatch.setenv("NAGATA_MESH_WORKER_FAULT", "abort")
     result = pipeline.convert(models.cone_frustum(), name="frustum.step")
     faces = result.report["faces"]
     assert result.model.patch_count() > 0
     for f in faces:
+        assert f["measured"].get("max_normal_deg") is None or f["measured"]["max_normal_deg"] < 30.0, f
         if f["type"] != "plane":
-            assert f["route"] == "grid" and f["status"] == "ok", f
+            assert f["route"] == "grid", f
         elif f["route"] is None:
             assert f["status"] == "failed" and "SIGABRT" in f["reason"], f
         else:
