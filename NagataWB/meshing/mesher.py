@@ -472,6 +472,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     attempts = {fi: [] for fi in routes}
     done = {}
     candidates = {}      # face -> (smallest angle, FaceMesh) of a route that made slivers
+    folded = {}          # face -> (share folded, FaceMesh, folded, elements) of a route
     for f in topo:
         fi = f["index"]
         if fi in loop_error:
@@ -485,6 +486,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                 build.seconds[fi] = time.perf_counter() - t_face
             except (boundary.BoundaryError, MeshError) as exc:
                 attempts[fi].append(("grid", str(exc)))
+                _keep_folded(folded, fi, exc, "grid")
             except Exception as exc:       # a defect of ours on this face: its next route
                 attempts[fi].append(("grid", _internal(exc)))
 
@@ -518,6 +520,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                         done[fi].route = "occ-tri"
                     except (boundary.BoundaryError, MeshError) as exc:
                         attempts[fi].append(("occ-tri", str(exc)))
+                        _keep_folded(folded, fi, exc, "occ-tri")
                     except Exception as exc:      # OCC refusing to triangulate the face
                         attempts[fi].append(("occ-tri", "OCC: %s" % (str(exc).strip() or type(exc).__name__)))
                 if fi in done or not routes[fi]:
@@ -545,13 +548,14 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             outcomes = runner.run({fi: j for fi, (_, j) in jobs.items()})
             for fi, (route, job) in jobs.items():
                 ok, data = outcomes[fi]
+                named = route if route != "occ-alt" else "occ-alt%d" % job["algorithm"]
                 if ok:
                     try:
                         if route.startswith("plane"):
                             fm = build.from_plane(fi, data, loops[fi], job, face_plans.get(fi, {}))
                         else:
                             fm = build.from_occ(fi, data, edge_ids, face_plans.get(fi, {}))
-                        fm.route = route if route != "occ-alt" else "occ-alt%d" % job["algorithm"]
+                        fm.route = named
                         if fi not in cusp_faces:
                             # (a graded plan is a plane's: pipeline.mesh_plan)
                             build.check_slivers(fi, fm, candidates,
@@ -560,9 +564,10 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                         continue
                     except MeshError as exc:
                         data = str(exc)
+                        _keep_folded(folded, fi, exc, named)
                     except Exception as exc:
                         data = _internal(exc)
-                attempts[fi].append((route if route != "occ-alt" else "occ-alt%d" % job["algorithm"], data))
+                attempts[fi].append((named, data))
                 if isinstance(data, str) and "took more than" in data:
                     # gmsh that hangs on a face hangs on its other algorithms too: the
                     # route without gmsh next, not minutes more of the same
@@ -579,6 +584,13 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     for fi, (_, fm) in candidates.items():
         if fi not in done:        # every route made slivers: the least bad one
             done[fi] = fm
+    for fi, (share, fm, against, elements) in folded.items():
+        if fi not in done and share <= FOLD_CANDIDATE_SHARE:
+            # every route folded: the mesh that folds least, reported (its patches miss there)
+            done[fi] = fm
+            attempts[fi] = [a for a in attempts[fi] if a[0] != fm.route]
+            attempts[fi].append(("taken", "the %s mesh, %d of its %d elements folded"
+                                 % (fm.route, against, elements)))
     failed = {fi: "; ".join("%s: %s" % a for a in attempts[fi]) or "no route"
               for fi in routes if fi not in done}
     for fi, fm in done.items():
@@ -587,6 +599,32 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     result = build.result(done, failed, edge_ids, counts, topo)
     result.seconds = time.time() - t_start
     return result
+
+
+class FoldedMesh(MeshError):
+    """A route's mesh with elements against the face's normal: refused, but kept as the
+    face's last resort (its FaceMesh, how many of its elements fold, of how many)."""
+
+    def __init__(self, message, mesh, against, elements):
+        super().__init__(message)
+        self.mesh, self.against, self.elements = mesh, against, elements
+
+
+# when no route gives a mesh without folded elements, the one with the fewest is taken if
+# they are at most this share of its elements (a face left out is worse than one that
+# misses where a few elements fold: 1 to 9 of thousands on cylinders of
+# gmsh's SampleCrankshaft4A.stp whose p-curves do not meet)
+FOLD_CANDIDATE_SHARE = 0.02
+
+
+def _keep_folded(candidates, fi, exc, route):
+    """Remember a refused folded mesh of face fi (from route) if it folds less than the
+    one kept."""
+    if isinstance(exc, FoldedMesh):
+        exc.mesh.route = route
+        share = exc.against / max(exc.elements, 1)
+        if fi not in candidates or share < candidates[fi][0]:
+            candidates[fi] = (share, exc.mesh, exc.against, exc.elements)
 
 
 # a sliver mesh is taken before occ-tri only with at most this many times the elements
@@ -1119,11 +1157,6 @@ class _FaceBuilder:
             tri = np.concatenate([tri, q[rows, first], q[rows, second]])
             tri_uv = np.concatenate([tri_uv, quv[rows, first], quv[rows, second]])
             quad, quad_uv = quad[~bad], quad_uv[~bad]
-        if against:
-            # (flipping them alone hid the fold: patches lying over each other, the same
-            # way round as their neighbours' normals)
-            raise MeshError("mesher: face %d: the mesh is folded (%d of %d elements turn the other "
-                            "way)" % (fi, against, oriented))
         node_uv_arr = np.array([node_uv[i] for i in ids.tolist()], float).reshape(-1, 2)
         back = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in node_uv_arr]).reshape(-1, 3)
         uv_error = float(np.linalg.norm(back - pts, axis=1).max()) if len(pts) else 0.0
@@ -1133,10 +1166,16 @@ class _FaceBuilder:
             k = self._vertex_id(p)
             if k is not None and k in set(ids.tolist()):
                 pole_ids.append(k)
-        return FaceMesh(index=fi, structured=structured, quads=quads, tri=tri, quad=quad,
-                        node_ids=ids, node_uv=node_uv_arr, tri_uv=tri_uv, quad_uv=quad_uv,
-                        pole_nodes=np.array(sorted(set(pole_ids)), np.int64), pieces=1,
-                        uv_error=uv_error, flipped=flipped)
+        fm = FaceMesh(index=fi, structured=structured, quads=quads, tri=tri, quad=quad,
+                      node_ids=ids, node_uv=node_uv_arr, tri_uv=tri_uv, quad_uv=quad_uv,
+                      pole_nodes=np.array(sorted(set(pole_ids)), np.int64), pieces=1,
+                      uv_error=uv_error, flipped=flipped)
+        if against:
+            # (flipping them alone hid the fold: patches lying over each other, the same
+            # way round as their neighbours' normals)
+            raise FoldedMesh("mesher: face %d: the mesh is folded (%d of %d elements turn the other "
+                             "way)" % (fi, against, oriented), fm, against, oriented)
+        return fm
 
     def result(self, done, failed, edge_ids, counts, topo):
         nodes_all = self.node_xyz(slice(None))

@@ -735,3 +735,25 @@ def test_cusp_corners_are_found_and_their_spacings_matched():
     raised = mesher.match_cusp_spacing(lengths, {1: 2, 2: 2, 3: 1}, [(1, 2), (1, 3)])
     assert raised == {2: 4}
     assert mesher.match_cusp_spacing(lengths, {1: 2, 2: 4, 3: 1}, [(1, 2)]) == {}
+
+
+def test_a_face_whose_every_route_folds_takes_the_least_folded_mesh(monkeypatch):
+    """Every route's mesh of one cylinder is made to fold one element (the verdict of
+    mesher._orient, faked here; gmsh and the grid run for real): the face is not left
+    out but takes the mesh with the fewest folded elements, and says so."""
+    cyl = Part.makeCylinder(5, 10)
+    real = mesher._orient
+    side = next(i for i, f in enumerate(cyl.Faces, start=1) if type(f.Surface).__name__ == "Cylinder")
+
+    def one_against(tri, tri_uv, quad, quad_uv, nodes, face):
+        out = real(tri, tri_uv, quad, quad_uv, nodes, face)
+        if face.isSame(cyl.Faces[side - 1]):
+            return out[:5] + (1,)
+        return out
+    monkeypatch.setattr(mesher, "_orient", one_against)
+    r = mesher.mesh_shape(cyl, all_faces(cyl), counts_by_length(cyl, 2.0), input_name="cylinder")
+    assert side in r.faces and side not in r.failed
+    fm = r.faces[side]
+    assert fm.attempts[-1][0] == "taken" and "1 of its" in fm.attempts[-1][1], fm.attempts
+    assert all("folded" in why for route, why in fm.attempts[:-1]), fm.attempts
+    check_mesh(cyl, r)
