@@ -127,6 +127,8 @@ def convert(source, options=None, name=None):
     timer.lap("recognise")
 
     plan = _Plan(shape, infos, options, name)
+    if options.time_limit is not None:
+        plan.deadline = t_start + options.time_limit
     plan.face_map = face_map         # numbers in messages are the file's own
     timer.lap("size")
     model = None
@@ -342,6 +344,8 @@ class _Plan:
         self.edge_profiles = {}    # edge -> (arc length, target spacing) of graded nodes
         self.count_sources, self.estimates, self.own_requests = {}, {}, {}
         self.mesh_failed = {}    # face -> why no mesher route could mesh it
+        self.deadline = None     # perf_counter time past which no face is measured
+        self.unverified = set()  # faces whose patches were not measured (the time ran out)
         self.history = {}        # face -> worst tolerance ratio of each pass
         self.frozen = set()      # faces whose refinement stopped helping
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
@@ -906,6 +910,14 @@ class _Plan:
             t_face = time.perf_counter()
             if self.measured_key.get(fi) == key:
                 maxima = self.measured[fi]      # the same patches as last pass: same errors
+            elif self.deadline is not None and t_face > self.deadline:
+                # the time limit has run out: reported failed, not verified (a first pass
+                # alone ran past 300 s on a loaded machine, gmsh's wing_fuselage.step)
+                self.unverified.add(fi)
+                self.measured[fi], self.measured_key[fi] = {}, None
+                self.patch_counts[fi] = sum(int((model.blocks[k]["face"] == fi).sum()) for k in model.KINDS)
+                failing[fi] = math.inf
+                continue
             else:
                 per_kind, maxima = verify.measure_face(model, fi, ref, freeform=info.surface is None)
                 if fi in self.size_maps:
@@ -916,6 +928,7 @@ class _Plan:
             self.seconds.setdefault(fi, {})["verify"] = round(time.perf_counter() - t_face, 3)
             self.measured[fi] = maxima
             self.measured_key[fi] = key
+            self.unverified.discard(fi)
             self.patch_counts[fi] = sum(int((model.blocks[k]["face"] == fi).sum()) for k in model.KINDS)
             ratio = _worst_ratio(maxima, opt)
             if ratio > 1.0:
@@ -1045,9 +1058,12 @@ class _Plan:
                 "estimated_patches": self.estimates.get(fi),
                 "route_attempts": [list(a) for a in attempts],
                 "predicted": dict(sz.predicted), "measured": meas,
-                "status": "ok" if ratio <= 1.0 and fi not in self.mesh_failed else "failed"})
+                "status": "ok" if ratio <= 1.0 and fi not in self.mesh_failed and fi not in self.unverified else "failed"})
             if fi in self.mesh_failed:
                 records[-1]["reason"] = "not meshed: " + self.mesh_failed[fi]
+            elif fi in self.unverified:
+                records[-1]["reason"] = ("not verified: the time limit (%g s, --time-limit) ran out "
+                                         "before its patches were measured" % self.options.time_limit)
             elif records[-1]["status"] == "failed":
                 offset = self.boundary_offset(fi)
                 records[-1]["boundary_offset"] = offset

@@ -249,7 +249,8 @@ def test_progress_names_every_face_verified_and_never_runs_back():
 def test_time_limit_stops_refinement_and_reports_the_faces_that_miss():
     """gmsh_t20_data.step needs several refinement passes at the defaults: with a time
     limit the first pass already overruns, no second pass starts, the first pass's
-    faces that miss are reported failed (exit 1) and the report says why it stopped."""
+    faces that miss are reported failed (exit 1) and the report says why it stopped;
+    the faces the time left unmeasured are failed, not verified."""
     path = os.path.join(SHARED_CAD, "gmsh_t20_data.step")
     result = pipeline.convert(path, pipeline.Options(time_limit=1e-3))
     tot = result.report["totals"]
@@ -258,6 +259,9 @@ def test_time_limit_stops_refinement_and_reports_the_faces_that_miss():
     assert result.exit_code == 1 and tot["faces_failed"] >= 1
     missing = [f for f in result.report["faces"] if f["status"] == "failed"]
     assert missing and all(f["patches"] > 0 for f in missing)
+    # the limit ran out before any face was measured: none is reported ok unmeasured
+    assert all(f["status"] == "failed" and f["reason"].startswith("not verified: the time limit")
+               and f["measured"] == {} for f in result.report["faces"])
     from NagataWB import report
     assert "Refinement stopped: time limit" in report.to_markdown(result.report)
 
