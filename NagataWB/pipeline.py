@@ -216,7 +216,7 @@ def convert(source, options=None, name=None):
               "orientation_errors": bad_orient, "max_patch_normal_vs_corner_deg": worst_orient,
               # shared mesh edges whose faces' curves differed, given their mean curve
               "averaged_edges": plan.averaged_edges,
-              # mesh edges whose curves were flattened where a patch corner folded
+              # mesh edges whose curves were straightened where patches still folded
               "straightened_edges": plan.straightened_edges,
               "refine_passes": plan.passes, "preparation": prep,
               "refinement_stopped": refinement_stopped,
