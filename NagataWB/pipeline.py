@@ -185,11 +185,10 @@ def convert(source, options=None, name=None):
             break
         refinement_run = dict(plan.refinement)
         plan.refine(failing)
-    # patches that still fold because of their curves get straighter ones; the faces
-    # that changed are measured again (verify skips the others)
-    plan.straightened_edges = assemble.straighten_folds(model)
+    # patches that still fold because of their curves get straighter ones, measured again
+    plan.straightened_edges, changed = assemble.straighten_folds(model)
     if plan.straightened_edges:
-        plan.verify(model, verify)
+        plan.remeasure(model, verify, changed)
     gap, boundary, nonmanifold = verify.edge_gaps(model)
     bad_orient, worst_orient = verify.orientation_errors(model)
     timer.lap("verify")
@@ -345,6 +344,7 @@ class _Plan:
         self.count_sources, self.estimates, self.own_requests = {}, {}, {}
         self.mesh_failed = {}    # face -> why no mesher route could mesh it
         self.deadline = None     # perf_counter time past which no face is measured
+        self.patch_measures = {}  # face -> {kind: PatchErrors} of its last measure
         self.unverified = set()  # faces whose patches were not measured (the time ran out)
         self.history = {}        # face -> worst tolerance ratio of each pass
         self.frozen = set()      # faces whose refinement stopped helping
@@ -920,6 +920,7 @@ class _Plan:
                 continue
             else:
                 per_kind, maxima = verify.measure_face(model, fi, ref, freeform=info.surface is None)
+                self.patch_measures[fi] = per_kind
                 if fi in self.size_maps:
                     ratios = verify.patch_ratios(per_kind, opt.tolerance_dict())
                     centres = verify.patch_centres(model, fi)
@@ -934,6 +935,30 @@ class _Plan:
             if ratio > 1.0:
                 failing[fi] = ratio
         return failing
+
+    def remeasure(self, model, verify, changed):
+        """After straightening: the patches whose curves changed ({kind: mask over the
+        model's blocks}) measured again, and their faces' maxima updated (only those
+        patches: the first pass of a large file can have used all the time there is).
+        A face never measured stays not verified."""
+        for fi, info in enumerate(self.infos, start=1):
+            if fi not in self.patch_measures or fi in self.unverified:
+                continue
+            mine = {k: m[model.blocks[k]["face"] == fi] for k, m in changed.items()}
+            if not any(m.any() for m in mine.values()):
+                continue
+            if info.surface is not None:
+                ref = _reference_surface(info, self.options.flip)
+            else:
+                ref = verify.FaceReference(self.shape.Faces[fi - 1], flip=self.options.flip)
+            freeform = info.surface is None
+            maxima = verify.remeasure_patches(model, fi, ref, self.patch_measures[fi], mine, freeform=freeform)
+            if _worst_ratio(maxima, self.options) <= 1.0:
+                # (the other patches were searched only near the old maxima: a face that
+                # now passes is measured whole before it is called ok)
+                self.patch_measures[fi], maxima = verify.measure_face(model, fi, ref, freeform=freeform)
+            self.measured[fi] = maxima
+            self.measured_key[fi] = _face_patch_key(model, fi)
 
     def keep_last_pass(self, kept, refinement_run):
         """A planned pass is not run: back to the last run pass's estimates, count

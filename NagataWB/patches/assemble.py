@@ -182,12 +182,12 @@ def _straighten_folds(built, edges, nodes):
     patch, folded_inside) get the c of those edges (every edge of a patch folded inside)
     halved, on every patch sharing them (so the surface stays watertight), until none
     folds, and 0 (straight edges) after STRAIGHTEN_STEPS halvings.  Each pass checks
-    only the patches touching what the last one changed.  Returns how many mesh edges
-    were changed."""
+    only the patches touching what the last one changed.  Returns the mesh edges changed
+    (a mask over the groups of edges)."""
     from core.nagata import QuadPatches, TriPatches, folded_inside, inverted_corners
     where, group, n_groups = edges
     if not n_groups:
-        return 0
+        return np.zeros(0, bool)
     # the mesh edge of each (patch, edge slot) of each block; -1 for a collapsed side
     slot_groups = []
     for b, (kind, conn, _, _, _) in enumerate(built):
@@ -233,18 +233,27 @@ def _straighten_folds(built, edges, nodes):
         _scatter(built, where[rows[keep]], factor * values[keep])
         changed |= curved
         touched = curved
-    return int(changed.sum())
+    return changed
 
 
 def straighten_folds(model):
     """_straighten_folds on a built model, in place (its c arrays); returns how many mesh
-    edges were changed.  A last resort, run on the model that is written: while passes
+    edges were changed and {kind: bool mask over the block's patches} of the patches
+    whose curves changed.  A last resort, run on the model that is written: while passes
     remain, a face that folds is meshed again (another route, finer), which keeps its
     neighbours' curves; straightening changes theirs too (a coarse quarter disc's fold
     fixed this way cost the sphere beside it 1.4 -> 11 deg)."""
     built = [(kind, b["conn"], b["normals"], b["c"], b["face"]) for kind, b in model.blocks.items()
              if len(b["conn"])]
-    return _straighten_folds(built, _mesh_edges(built, len(model.nodes)), model.nodes)
+    edges = _mesh_edges(built, len(model.nodes))
+    changed = _straighten_folds(built, edges, model.nodes)
+    where, group, _ = edges
+    patches = {kind: np.zeros(len(conn), bool) for kind, conn, _, _, _ in built}
+    rows = np.flatnonzero(changed[group]) if len(changed) else np.zeros(0, np.int64)
+    for b, (kind, _, _, _, _) in enumerate(built):
+        mine = rows[where[rows, 0] == b]
+        patches[kind][where[mine, 1]] = True
+    return int(changed.sum()), patches
 
 
 class Assembly:

@@ -356,6 +356,28 @@ class FaceReference:
         return d.reshape(shape), radial.reshape(shape), normal.reshape(shape)
 
 
+def _measure(patches, reference, freeform):
+    """Per-patch errors of one face's patches of one kind, with the face's search."""
+    if freeform and not getattr(reference, "vectorised", False):
+        return measure(patches, reference, grid=FREEFORM_GRID, iterations=FREEFORM_ITERATIONS,
+                       starts=FREEFORM_STARTS, search_share=SEARCH_SHARE)
+    if freeform:
+        reference.reset()       # feet remembered from another kind's patches: no start
+        return measure(patches, reference, search_share=SEARCH_SHARE, **VECTOR_SEARCH)
+    return measure(patches, reference, search_share=SEARCH_SHARE)
+
+
+def face_maxima(per_kind):
+    """The face maxima of per-kind PatchErrors (NaN measures do not count)."""
+    maxima = {}
+    for key, attr in (("max_radial_percent", "max_abs_radial_percent"),
+                      ("max_normal_deg", "max_normal_deg"), ("max_distance", "max_abs_distance")):
+        vals = [np.nanmax(getattr(e, attr)) for e in per_kind.values()
+                if len(getattr(e, attr)) and not np.all(np.isnan(getattr(e, attr)))]
+        maxima[key] = float(max(vals)) if vals else None
+    return maxima
+
+
 def measure_face(model, face_index, reference, freeform=False):
     """Per-patch errors of one CAD face's patches: {kind: PatchErrors} and the face maxima."""
     per_kind = {}
@@ -363,22 +385,24 @@ def measure_face(model, face_index, reference, freeform=False):
         patches = model.patches(kind, face_index)
         if len(patches) == 0:
             continue
-        if freeform and not getattr(reference, "vectorised", False):
-            per_kind[kind] = measure(patches, reference, grid=FREEFORM_GRID, iterations=FREEFORM_ITERATIONS,
-                                     starts=FREEFORM_STARTS, search_share=SEARCH_SHARE)
-        elif freeform:
-            reference.reset()       # feet remembered from another kind's patches: no start
-            per_kind[kind] = measure(patches, reference, search_share=SEARCH_SHARE, **VECTOR_SEARCH)
-        else:
-            per_kind[kind] = measure(patches, reference, search_share=SEARCH_SHARE)
-    maxima = {}
-    for key, attr in (("max_radial_percent", "max_abs_radial_percent"),
-                      ("max_normal_deg", "max_normal_deg"), ("max_distance", "max_abs_distance")):
-        vals = [np.nanmax(getattr(e, attr)) for e in per_kind.values()
-                if len(getattr(e, attr)) and not np.all(np.isnan(getattr(e, attr)))]
-        maxima[key] = float(max(vals)) if vals else None
-    # signed extremes help the user: inside (negative) or outside (positive)
-    return per_kind, maxima
+        per_kind[kind] = _measure(patches, reference, freeform)
+    return per_kind, face_maxima(per_kind)
+
+
+def remeasure_patches(model, face_index, reference, per_kind, changed, freeform=False):
+    """Measure again only the patches of one face whose curves changed since per_kind was
+    measured (changed: {kind: bool mask over model.patches(kind, face_index)}), writing
+    their maxima into per_kind; returns the face maxima."""
+    for kind, mask in changed.items():
+        if kind not in per_kind or not mask.any():
+            continue
+        rows = np.flatnonzero(mask)
+        errors = _measure(model.patches(kind, face_index).subset(rows), reference, freeform)
+        for attr in ("max_abs_radial_percent", "max_normal_deg", "max_abs_distance"):
+            values = np.array(getattr(per_kind[kind], attr), dtype=float)
+            values[rows] = getattr(errors, attr)
+            setattr(per_kind[kind], attr, values)
+    return face_maxima(per_kind)
 
 
 def patch_ratios(per_kind, tolerance):

@@ -60,7 +60,7 @@ def test_a_folding_ear_corner_gets_straighter_curves_on_both_sides():
     assert inverted_corners(nodes[conn], c, up, TRI_EDGES)[0].any()
     built = [("tri", conn, up, c, np.array([1, 2]))]
     changed = _straighten_folds(built, _mesh_edges(built, len(nodes)), nodes)
-    assert changed == 2
+    assert changed.sum() == 2
     assert not inverted_corners(nodes[conn], c, up, TRI_EDGES).any()
     assert np.array_equal(c[0, 2], c[1, 0]) and 0 < np.linalg.norm(c[0, 2]) < 0.1
 
@@ -73,7 +73,7 @@ def test_sound_corners_are_left_alone():
     c[0, 1] = [-0.1, -0.1, 0.0]                  # the hypotenuse bulges outwards
     built = [("tri", conn, np.tile([0.0, 0.0, 1.0], (1, 3, 1)), c, np.array([1]))]
     before = c.copy()
-    assert _straighten_folds(built, _mesh_edges(built, len(nodes)), nodes) == 0
+    assert not _straighten_folds(built, _mesh_edges(built, len(nodes)), nodes).any()
     assert np.array_equal(c, before)
 
 
@@ -91,6 +91,6 @@ def test_a_sliver_cell_folded_inside_by_its_curved_side_is_straightened():
     assert folded_inside(QuadPatches(nodes[conn], c, up))[0]
     assert not folded_inside(QuadPatches(nodes[conn], np.zeros_like(c), up))[0]
     built = [("quad", conn, up, c, np.array([1]))]
-    assert _straighten_folds(built, _mesh_edges(built, len(nodes)), nodes) == 1
+    assert _straighten_folds(built, _mesh_edges(built, len(nodes)), nodes).sum() == 1
     assert not folded_inside(QuadPatches(nodes[conn], c, up))[0]
     assert 0 < np.linalg.norm(c[0, 0]) < 0.4
