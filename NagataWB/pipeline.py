@@ -185,8 +185,11 @@ def convert(source, options=None, name=None):
             break
         refinement_run = dict(plan.refinement)
         plan.refine(failing)
-    # patches that still fold because of their curves get straighter ones, measured again
-    plan.straightened_edges, changed = assemble.straighten_folds(model)
+    # patches of faces measured folded that fold because of their curves get straighter
+    # ones, measured again
+    folded = {fi for fi, m in plan.measured.items() if (m.get("max_normal_deg") or 0.0) > FOLD_DEG}
+    plan.straightened_edges, changed = (assemble.straighten_folds(model, folded) if folded
+                                        else (0, {}))
     if plan.straightened_edges:
         plan.remeasure(model, verify, changed)
     gap, boundary, nonmanifold = verify.edge_gaps(model)

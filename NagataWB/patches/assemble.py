@@ -176,14 +176,15 @@ def _scatter(built, where, values):
 STRAIGHTEN_STEPS = 6
 
 
-def _straighten_folds(built, edges, nodes):
+def _straighten_folds(built, edges, nodes, faces=None):
     """Patches that fold because of their curves (core.nagata: a corner whose edge curves
     cross over each other, inverted_corners; or a normal against the corners' inside the
     patch, folded_inside) get the c of those edges (every edge of a patch folded inside)
     halved, on every patch sharing them (so the surface stays watertight), until none
     folds, and 0 (straight edges) after STRAIGHTEN_STEPS halvings.  Each pass checks
-    only the patches touching what the last one changed.  Returns the mesh edges changed
-    (a mask over the groups of edges)."""
+    only the patches touching what the last one changed; faces: the faces whose patches
+    are checked (None: all; the edges changed are changed on their neighbours too).
+    Returns the mesh edges changed (a mask over the groups of edges)."""
     from core.nagata import QuadPatches, TriPatches, folded_inside, inverted_corners
     where, group, n_groups = edges
     if not n_groups:
@@ -199,12 +200,13 @@ def _straighten_folds(built, edges, nodes):
     touched = None                       # mesh edges changed by the last pass
     for step in range(STRAIGHTEN_STEPS + 1):
         marked = np.zeros(n_groups, bool)
-        for b, (kind, conn, normals, c, _) in enumerate(built):
+        for b, (kind, conn, normals, c, owner) in enumerate(built):
             if not len(conn):
                 continue
             g = slot_groups[b]
-            look = np.arange(len(conn)) if touched is None else np.flatnonzero(
-                (touched[g] & (g >= 0)).any(axis=1))
+            eligible = np.ones(len(conn), bool) if faces is None else np.isin(owner, list(faces))
+            look = np.flatnonzero(eligible if touched is None else
+                                  eligible & (touched[g] & (g >= 0)).any(axis=1))
             if not len(look):
                 continue
             pairs = TRI_EDGES if kind == "tri" else QUAD_EDGES
@@ -236,17 +238,19 @@ def _straighten_folds(built, edges, nodes):
     return changed
 
 
-def straighten_folds(model):
+def straighten_folds(model, faces=None):
     """_straighten_folds on a built model, in place (its c arrays); returns how many mesh
     edges were changed and {kind: bool mask over the block's patches} of the patches
-    whose curves changed.  A last resort, run on the model that is written: while passes
+    whose curves changed; faces: the faces whose patches are checked (those measured
+    folded: the checks alone also flag sound corners, where a grid's boundary runs
+    straight on).  A last resort, run on the model that is written: while passes
     remain, a face that folds is meshed again (another route, finer), which keeps its
     neighbours' curves; straightening changes theirs too (a coarse quarter disc's fold
     fixed this way cost the sphere beside it 1.4 -> 11 deg)."""
     built = [(kind, b["conn"], b["normals"], b["c"], b["face"]) for kind, b in model.blocks.items()
              if len(b["conn"])]
     edges = _mesh_edges(built, len(model.nodes))
-    changed = _straighten_folds(built, edges, model.nodes)
+    changed = _straighten_folds(built, edges, model.nodes, faces)
     where, group, _ = edges
     patches = {kind: np.zeros(len(conn), bool) for kind, conn, _, _, _ in built}
     rows = np.flatnonzero(changed[group]) if len(changed) else np.zeros(0, np.int64)

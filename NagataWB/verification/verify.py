@@ -356,8 +356,19 @@ class FaceReference:
         return d.reshape(shape), radial.reshape(shape), normal.reshape(shape)
 
 
-def _measure(patches, reference, freeform):
-    """Per-patch errors of one face's patches of one kind, with the face's search."""
+# patches measured again after their curves changed (few): a finer search, as the
+# independent checks use (a straightened fusee cylinder passed the default search at
+# 0.1 deg and had 3.2 deg found by the finer one)
+FINE_SEARCH = {"grid": 12, "starts": 6}
+
+
+def _measure(patches, reference, freeform, fine=False):
+    """Per-patch errors of one face's patches of one kind, with the face's search (fine:
+    the finer one, where the reference is vectorised)."""
+    if fine and (not freeform or getattr(reference, "vectorised", False)):
+        if freeform:
+            reference.reset()
+        return measure(patches, reference, **FINE_SEARCH)
     if freeform and not getattr(reference, "vectorised", False):
         return measure(patches, reference, grid=FREEFORM_GRID, iterations=FREEFORM_ITERATIONS,
                        starts=FREEFORM_STARTS, search_share=SEARCH_SHARE)
@@ -397,7 +408,7 @@ def remeasure_patches(model, face_index, reference, per_kind, changed, freeform=
         if kind not in per_kind or not mask.any():
             continue
         rows = np.flatnonzero(mask)
-        errors = _measure(model.patches(kind, face_index).subset(rows), reference, freeform)
+        errors = _measure(model.patches(kind, face_index).subset(rows), reference, freeform, fine=True)
         for attr in ("max_abs_radial_percent", "max_normal_deg", "max_abs_distance"):
             values = np.array(getattr(per_kind[kind], attr), dtype=float)
             values[rows] = getattr(errors, attr)
