@@ -390,13 +390,23 @@ def face_maxima(per_kind):
 
 
 def measure_face(model, face_index, reference, freeform=False):
-    """Per-patch errors of one CAD face's patches: {kind: PatchErrors} and the face maxima."""
+    """Per-patch errors of one CAD face's patches: {kind: PatchErrors} and the face maxima.
+    Collapsed quads [P, B, C, P] (at a cusp corner or an apex) are measured again with the
+    finer search: their largest error sits at the collapsed corner, where the default one
+    missed it (0.05 against 3.2 deg on a cylinder of gmsh_917_fusee.stp)."""
     per_kind = {}
     for kind in model.KINDS:
         patches = model.patches(kind, face_index)
         if len(patches) == 0:
             continue
         per_kind[kind] = _measure(patches, reference, freeform)
+    if "quad" in per_kind:
+        b = model.blocks["quad"]
+        conn = b["conn"][b["face"] == face_index]
+        collapsed = conn[:, 0] == conn[:, 3]
+        if collapsed.any():
+            return per_kind, remeasure_patches(model, face_index, reference, per_kind,
+                                               {"quad": collapsed}, freeform=freeform)
     return per_kind, face_maxima(per_kind)
 
 
