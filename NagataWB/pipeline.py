@@ -905,11 +905,9 @@ class _Plan:
             if fi in self.mesh_failed:
                 self.measured[fi], self.patch_counts[fi] = {}, 0
                 continue
-            if info.surface is not None:
-                ref = _reference_surface(info, opt.flip)
-            else:
-                ref = verify.FaceReference(self.shape.Faces[fi - 1], flip=opt.flip)
+            ref = self._reference(fi, info, verify)
             key = _face_patch_key(model, fi)
+            self.patch_counts[fi] = sum(int((model.blocks[k]["face"] == fi).sum()) for k in model.KINDS)
             t_face = time.perf_counter()
             if self.measured_key.get(fi) == key:
                 maxima = self.measured[fi]      # the same patches as last pass: same errors
@@ -918,7 +916,6 @@ class _Plan:
                 # alone ran past 300 s on a loaded machine, gmsh's wing_fuselage.step)
                 self.unverified.add(fi)
                 self.measured[fi], self.measured_key[fi] = {}, None
-                self.patch_counts[fi] = sum(int((model.blocks[k]["face"] == fi).sum()) for k in model.KINDS)
                 failing[fi] = math.inf
                 continue
             else:
@@ -933,11 +930,16 @@ class _Plan:
             self.measured[fi] = maxima
             self.measured_key[fi] = key
             self.unverified.discard(fi)
-            self.patch_counts[fi] = sum(int((model.blocks[k]["face"] == fi).sum()) for k in model.KINDS)
             ratio = _worst_ratio(maxima, opt)
             if ratio > 1.0:
                 failing[fi] = ratio
         return failing
+
+    def _reference(self, fi, info, verify):
+        """What face fi is measured against: its recognised surface, else the CAD face."""
+        if info.surface is not None:
+            return _reference_surface(info, self.options.flip)
+        return verify.FaceReference(self.shape.Faces[fi - 1], flip=self.options.flip)
 
     def remeasure(self, model, verify, changed):
         """After straightening: the patches whose curves changed ({kind: mask over the
@@ -950,10 +952,7 @@ class _Plan:
             mine = {k: m[model.blocks[k]["face"] == fi] for k, m in changed.items()}
             if not any(m.any() for m in mine.values()):
                 continue
-            if info.surface is not None:
-                ref = _reference_surface(info, self.options.flip)
-            else:
-                ref = verify.FaceReference(self.shape.Faces[fi - 1], flip=self.options.flip)
+            ref = self._reference(fi, info, verify)
             freeform = info.surface is None
             maxima = verify.remeasure_patches(model, fi, ref, self.patch_measures[fi], mine, freeform=freeform)
             if _worst_ratio(maxima, self.options) <= 1.0:
