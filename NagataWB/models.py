@@ -518,8 +518,24 @@ def edge_off_face(lift=0.05, bump=3.0, size=40.0):
     return _checked(face, "edge_off_face")
 
 
+def sphere_seam_hole(radius=10.0, hole=0.25, latitude=45.0, offset=0.96):
+    """A sphere with a blind radial hole (a cylinder from the centre out, of angular radius
+    `hole` in radians) whose centre lies `offset` x its radius east of the seam: the hole's
+    outline crosses the seam nearly along it, 18 deg off at both crossings, and the
+    sphere face keeps both poles (occt_Ball.brep's sphere has such a hole). The outline
+    runs straight on through the crossings, so the face's corners there are 180 deg
+    wide: no cusps, although seam and outline leave them 18 deg apart."""
+    V, Part = _fc()
+    lat = math.radians(latitude)
+    lon = offset * hole / math.cos(lat)
+    axis = V(math.cos(lat) * math.cos(lon), math.cos(lat) * math.sin(lon), math.sin(lat))
+    tool = Part.makeCylinder(radius * math.sin(hole), 2 * radius, V(0, 0, 0), axis)
+    return _checked(_one_solid(Part.makeSphere(radius).cut(tool)), "sphere_seam_hole")
+
+
 DEGENERATE = {
     "sphere": sphere,
+    "sphere_seam_hole": sphere_seam_hole,
     "hemisphere": hemisphere,
     "bullet_ogive": lambda: bullet("ogive"),
     "bullet_sphere": lambda: bullet("sphere"),

@@ -152,6 +152,9 @@ def cusp_corners(shape, max_angle_deg=CUSP_DEG):
                 edges = [e for e in wire.OrderedEdges if not e.Degenerated]
             except Exception:   # OCC cannot order a broken wire: no corners to look at
                 continue
+            # a seam is no side: the face goes on across it (occt_Ball.brep's sphere, whose
+            # hole's curve leaves a seam corner at 18 deg, its corner there 190 deg)
+            edges = [e for e in edges if sum(1 for o in edges if o.isSame(e)) == 1]
             if len(edges) < 2:
                 continue
             for a, b in zip(edges, edges[1:] + edges[:1]):
@@ -161,11 +164,43 @@ def cusp_corners(shape, max_angle_deg=CUSP_DEG):
                 ta, tb = _tangent_away(a, corner), _tangent_away(b, corner)
                 if ta is None or tb is None:
                     continue
-                if float(np.dot(ta, tb)) > math.cos(math.radians(max_angle_deg)):
+                if float(np.dot(ta, tb)) > math.cos(math.radians(max_angle_deg)) \
+                        and _between_inside(face, a, b, corner):
                     ia, ib = index_of(a), index_of(b)
                     if ia != ib:
                         out.append((fi, ia, ib, corner))
     return out
+
+
+def _between_inside(face, a, b, corner, share=0.01):
+    """Whether the face lies in the narrow angle between edges a and b at `corner` (a
+    cusp of the face) rather than round the rest of it (a cusp of a hole or notch, where
+    the face's corner is nearly 360 deg: occt_Ball.brep's sphere, whose well-shaped
+    elements there were taken for slivers); the midpoint of the edges' points a short
+    way from the corner is tested."""
+    step = share * min(a.Length, b.Length)
+    points = []
+    for edge in (a, b):
+        t0, t1 = edge.FirstParameter, edge.LastParameter
+        at_start = (np.linalg.norm(np.array(tuple(edge.valueAt(t0))) - corner)
+                    <= np.linalg.norm(np.array(tuple(edge.valueAt(t1))) - corner))
+        try:
+            t = edge.getParameterByLength(step if at_start else edge.Length - step)
+            points.append(np.array(tuple(edge.valueAt(t))))
+        except Exception:        # OCC: no parameter there; keep the corner a cusp
+            return True
+    mid = 0.5 * (points[0] + points[1])
+    if not np.linalg.norm(points[0] - points[1]) > 0:
+        return True
+    try:
+        import FreeCAD
+        surface = face.Surface
+        u, v = surface.parameter(FreeCAD.Vector(*mid))
+        shifts_u = (0.0, surface.UPeriod(), -surface.UPeriod()) if surface.isUPeriodic() else (0.0,)
+        shifts_v = (0.0, surface.VPeriod(), -surface.VPeriod()) if surface.isVPeriodic() else (0.0,)
+        return any(face.isPartOfDomain(u + du, v + dv) for du in shifts_u for dv in shifts_v)
+    except Exception:
+        return True
 
 
 def cusp_pairs(shape, max_angle_deg=CUSP_DEG, corners=None):
@@ -917,22 +952,21 @@ class _FaceBuilder:
         import FreeCAD
         from scipy.spatial import Delaunay
         face = self.shape.Faces[fi - 1]
-        bids = np.concatenate([lp.ids() for lp in loops])
-        buv = np.concatenate([lp.uv() for lp in loops])
-        su, sv = boundary.metric_scales(face, buv)
+        su, sv = boundary.metric_scales(face, np.concatenate([lp.uv() for lp in loops]))
         scale = np.array([su, sv])
-        bxy = buv * scale
-        segments, first = [], 0
+        spacing = np.median([d for lp in loops for d in np.linalg.norm(
+            np.diff(self.node_xyz(lp.ids()), axis=0), axis=1) if d > 0] or [1e-3 * self.scale])
+        size = float(fp.get("size") or spacing)
+        bids, buv, segments, first = [], [], [], 0
         for lp in loops:
-            n = len(lp.ids())
+            ids, uv = _split_poles(lp.ids(), lp.uv(), scale, 0.5 * size)
+            n = len(ids)
             k = np.arange(n)
+            bids.append(ids), buv.append(uv)
             segments.append(np.stack([first + k, first + (k + 1) % n], axis=1))
             first += n
-        segments = np.concatenate(segments)
-        bxyz = self.node_xyz(bids)
-        seg_len = np.linalg.norm(bxyz[segments[:, 1]] - bxyz[segments[:, 0]], axis=1)
-        spacing = float(np.median(seg_len[seg_len > 0])) if (seg_len > 0).any() else 1e-3 * self.scale
-        size = float(fp.get("size") or spacing)
+        bids, buv, segments = np.concatenate(bids), np.concatenate(buv), np.concatenate(segments)
+        bxy = buv * scale
         # (a deflection of a small share of a fine size on a large face asks OpenCASCADE
         # for millions of points: the conversion of a 71-face bottle was killed, out of
         # memory; 1e-4 of the face's size at the least)
@@ -953,16 +987,19 @@ class _FaceBuilder:
         xy = uv * scale
         if len(xy):
             # away from the boundary by half of each segment's length (OCC's own boundary
-            # points lie on the arcs between ours, just outside their chords)
+            # points lie on the arcs between ours, just outside their chords; a pole's
+            # segment, a whole period long, took all of a sphere's points away before
+            # _split_poles cut it)
             keep = _inside(xy, bxy, segments)
             a, b = bxy[segments[:, 0]], bxy[segments[:, 1]]
             seg2 = np.linalg.norm(b - a, axis=1)
+            away = 0.5 * seg2
             step = max(1, 1_000_000 // max(len(segments), 1))     # memory: step x segments
             for k in range(0, len(xy), step):
                 p = xy[k:k + step, None, :]
                 t = np.clip(np.einsum("psk,sk->ps", p - a[None], b - a) / np.maximum(seg2 ** 2, 1e-300), 0, 1)
                 d = np.linalg.norm(p - (a[None] + t[..., None] * (b - a)[None]), axis=2)
-                keep[k:k + step] &= (d > 0.5 * np.maximum(seg2, 1e-300)[None]).all(axis=1)
+                keep[k:k + step] &= (d > away[None]).all(axis=1)
             xy, uv = xy[keep], uv[keep]
             if len(xy):       # OCC's points can be dense: no two closer than half the size
                 _, first_of = np.unique(np.round(xy / (0.5 * size)).astype(np.int64), axis=0,
@@ -1237,6 +1274,24 @@ def _check_stretch(fi, xyz, xy, tri, quad, most=10.0):
     if worst > most * most:
         raise MeshError("mesher: face %d: an element of the parameter-plane mesh is %.3g times "
                         "its size on the face (laid across a period or a pole)" % (fi, worst))
+
+
+def _split_poles(ids, uv, scale, step):
+    """A loop's (ids, uv) with each pole segment (one node at both ends, a whole period
+    apart in (u, v)) cut into pieces of at most `step` in the scaled plane, all of them
+    that node: a Delaunay triangulation keeps short segments, and the triangles on them
+    fall away as degenerate, leaving the fan round the pole (occt_Ball.brep's sphere lost
+    its two pole segments to the points near them)."""
+    ids, uv = np.asarray(ids), np.asarray(uv, float)
+    out_ids, out_uv = [], []
+    for k in range(len(ids)):
+        a, b = uv[k], uv[(k + 1) % len(ids)]
+        out_ids.append(ids[k:k + 1]), out_uv.append(uv[k:k + 1])
+        pieces = int(np.ceil(np.linalg.norm((b - a) * scale) / step)) if step > 0 else 1
+        if ids[k] == ids[(k + 1) % len(ids)] and pieces > 1:
+            t = np.arange(1, pieces)[:, None] / pieces
+            out_ids.append(np.full(pieces - 1, ids[k])), out_uv.append(a + t * (b - a))
+    return np.concatenate(out_ids), np.concatenate(out_uv)
 
 
 def _inside(points, loop_xy, segments, cells=4_000_000):

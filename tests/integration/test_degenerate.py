@@ -60,6 +60,9 @@ def _slow(what):
 CASES = {
     "sphere": Case(closed=True, solid=_self("sphere")),
     "hemisphere": Case(closed=True, solid=_self("hemisphere")),
+    # a hole across the seam: its crossings were taken for cusps, the sphere refined
+    # until gmsh hung and left out (100 s); now about 6 s, gmsh's own route
+    "sphere_seam_hole": Case(closed=True, solid=_self("sphere_seam_hole")),
     # the cone's apex on the axis: a grid with collapsed quads at the apex; the base disc
     # had a patch without normal at its circular outline (an ear), repaired in the mesher
     "bullet_cone": Case(closed=True, solid=_self("bullet_cone"), marks=(pytest.mark.slow,)),

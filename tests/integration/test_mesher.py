@@ -13,6 +13,7 @@ from conftest import ROOT, SHARED_CAD
 FreeCAD = pytest.importorskip("FreeCAD")
 import Part  # noqa: E402  (FreeCAD must come first)
 
+from NagataWB import models  # noqa: E402
 from NagataWB.meshing import mesher, meshplan  # noqa: E402
 from NagataWB.errors import InputError, MeshError  # noqa: E402
 
@@ -735,6 +736,47 @@ def test_cusp_corners_are_found_and_their_spacings_matched():
     raised = mesher.match_cusp_spacing(lengths, {1: 2, 2: 2, 3: 1}, [(1, 2), (1, 3)])
     assert raised == {2: 4}
     assert mesher.match_cusp_spacing(lengths, {1: 2, 2: 4, 3: 1}, [(1, 2)]) == {}
+
+
+def _lens(a, b, c):
+    """The closed wire of two circular arcs from a to b, one through c and one through c
+    mirrored about the chord: a lens (a, b, c: (x, y))."""
+    V = FreeCAD.Vector
+    m = ((a[0] + b[0]) / 2, (a[1] + b[1]) / 2)
+    d = (c[0] - m[0], c[1] - m[1])
+    mirror = (m[0] - d[0], m[1] - d[1])
+    return Part.Wire([Part.Arc(V(*a, 0), V(*c, 0), V(*b, 0)).toShape(),
+                      Part.Arc(V(*b, 0), V(*mirror, 0), V(*a, 0)).toShape()])
+
+
+def test_a_cusp_is_the_face_s_only_where_the_face_lies_between_its_edges():
+    """A lens face has two cusps (its corners are 9 deg wide); a plate with a lens-shaped
+    hole has none (its corners there are 351 deg); nor has a sphere whose hole's outline
+    crosses the seam 18 deg off it (models.sphere_seam_hole: its seam is no side). Taken
+    for cusps, the hole's corners straightened the elements round them (3.5 deg on
+    occt_Ball.brep's sphere) and drove its refinement until gmsh hung."""
+    lens = _lens((0, 0), (10, 0), (5, 0.2))
+    face = Part.Face(lens)
+    assert len(mesher.cusp_corners(face)) == 2
+    plate = Part.Face([Part.makePolygon([FreeCAD.Vector(x, y, 0) for x, y in
+                                         ((-5, -5), (15, -5), (15, 5), (-5, 5), (-5, -5))]), lens])
+    assert plate.isValid() and plate.Area < 200.0
+    assert mesher.cusp_corners(plate) == []
+    assert mesher.cusp_corners(models.sphere_seam_hole()) == []
+
+
+def test_occ_tri_covers_a_sphere_between_its_poles(monkeypatch):
+    """OCC's triangulation route on a full sphere, whose two poles are one segment each,
+    a whole period long in (u, v): each is cut into short segments of the pole node, so
+    the Delaunay triangulation keeps them and OCC's points near them (half a period off
+    the pole line took all of them away: two thirds of the triangles folded)."""
+    sphere = models.sphere(10.0)
+    monkeypatch.setattr(mesher, "ROUTES_FREE", ("occ-tri",))
+    for h in (4.0, 1.0):
+        r = mesher.mesh_shape(sphere, all_faces(sphere, structured=False, quads=False),
+                              counts_by_length(sphere, h), input_name="sphere")
+        assert not r.failed and r.faces[1].route == "occ-tri", r.failed
+        check_mesh(sphere, r)
 
 
 def test_a_face_whose_every_route_folds_takes_the_least_folded_mesh(monkeypatch):
