@@ -184,8 +184,9 @@ def _newton_point(kind, u, v, h, f, inside):
         sv = -(huu * gv - huv * gu) / det
         length = np.hypot(su, sv)
         scale = np.where(length > 4 * h, 4 * h / np.where(length > 0, length, 1.0), 1.0)
-    su = np.where(ok, su * scale, 0.0)
-    sv = np.where(ok, sv * scale, 0.0)
+        # (where the model is unusable su is inf or nan: dropped, not warned about)
+        su = np.where(ok, su * scale, 0.0)
+        sv = np.where(ok, sv * scale, 0.0)
     return _clip(kind, u + su, v + sv)
 
 

@@ -253,3 +253,20 @@ def test_search_share_keeps_the_maxima(kind):
         assert np.all(p <= f * (1 + 1e-9))
         skipped.append(np.any(p < f * (1 - 1e-6)))
     assert any(skipped)          # some patches were not searched
+
+
+def test_newton_step_where_the_model_is_unusable_warns_nothing():
+    """A stencil with infinite or undefined values (a surface that is singular there, as
+    pyocc_surf114.igs's nearly collapsed B-spline rows) gives no step and no
+    RuntimeWarning on standard error (one printed under --quiet)."""
+    import warnings
+    from core.errors import _newton_point
+    f = np.array([[1.0, 2.0, 1.0, 2.0, 3.0, 2.0, 1.0, 2.0, 1.0],
+                  [1.0, 2.0, 1.0, 2.0, 3.0, 2.0, 1.0, np.inf, 1.0],
+                  [1.0, 2.0, 1.0, 2.0, np.nan, 2.0, 1.0, 2.0, 1.0]])
+    u, v, h = np.full(3, 0.5), np.full(3, 0.25), np.full(3, 0.01)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        nu, nv = _newton_point("quad", u, v, h, f, np.ones(3, bool))
+    assert np.isfinite(nu).all() and np.isfinite(nv).all()
+    assert nu[1] == 0.5 and nv[1] == 0.25           # no step where the model is unusable
