@@ -321,6 +321,9 @@ class _Plan:
     def __init__(self, shape, infos, options, name):
         from NagataWB.meshing import sizing
         self.shape, self.infos, self.options, self.name = shape, infos, options, name
+        # (shape.Faces and shape.Edges build a new list at each access: 2.5 ms for the
+        # 2 161 edges of pyocc_11752.stp, a minute over its planning)
+        self.faces, self.edges = shape.Faces, shape.Edges
         self.size = shape.BoundBox.DiagonalLength
         self.face_edges, self.edge_faces = shape_topology(shape)
         self.edge_samples = {i: sizing.edge_points(e) for i, e in enumerate(shape.Edges, start=1)
@@ -387,7 +390,7 @@ class _Plan:
             entry = self.topology[fi - 1]
             if info.surface is not None or not entry["structurable"] or len(entry["edges"]) != 4:
                 continue
-            face = self.shape.Faces[fi - 1]
+            face = self.faces[fi - 1]
             try:
                 direction = sizing.extrusion_direction(face)
             except Exception:     # OCC refusing the surface's poles: a free-form face
@@ -395,7 +398,7 @@ class _Plan:
             if direction is None:
                 continue
             sides = entry["edges"]
-            along = [sizing.is_generator(self.shape.Edges[ei - 1], direction) for ei in sides]
+            along = [sizing.is_generator(self.edges[ei - 1], direction) for ei in sides]
             if along not in ([True, False, True, False], [False, True, False, True]):
                 continue
             out[fi] = {"direction": direction,
@@ -420,7 +423,7 @@ class _Plan:
         key = (fi, self.refinement[fi])
         if key not in self.profiles:
             a, b = sorted(ext["profiles"])
-            ea, eb = self.shape.Edges[a - 1], self.shape.Edges[b - 1]
+            ea, eb = self.edges[a - 1], self.edges[b - 1]
             ta, ka = sizing.profile_curvature(ea)
             _, kb = sizing.profile_curvature(eb)
             # b runs the other way if its first point is across the sweep from a's last
@@ -429,7 +432,7 @@ class _Plan:
             across = [np.linalg.norm(np.cross(p - pa, ext["direction"])) for p in ends]
             reverse = across[1] < across[0]
             k = np.maximum(ka, kb[::-1] if reverse else kb)
-            floor = sizing.MIN_SIZE_FRACTION * self.shape.Faces[fi - 1].BoundBox.DiagonalLength
+            floor = sizing.MIN_SIZE_FRACTION * self.faces[fi - 1].BoundBox.DiagonalLength
             length = max(ea.Length, eb.Length)
             s, h = sizing.profile_spacing(length, ta, k, self.options, self.refinement[fi], floor)
             t = s / length
@@ -452,16 +455,16 @@ class _Plan:
                     continue      # a curved face's own rule sizes its outline
                 # a plane's free edge is its outline: nothing else sizes it, and a chord
                 # would cut the face short (the edge's own radius sets the radial error)
-                out[ei] = sizing.sharp_edge_request(self.shape.Edges[ei - 1], pts,
+                out[ei] = sizing.sharp_edge_request(self.edges[ei - 1], pts,
                                                     [self.infos[faces[0] - 1]], self.options,
                                                     outline=True)
                 continue
-            normals = [sizing.face_normals_at(self.shape.Faces[f - 1], self.infos[f - 1], pts) for f in faces]
+            normals = [sizing.face_normals_at(self.faces[f - 1], self.infos[f - 1], pts) for f in faces]
             # (NaN where a face has no normal: those points say nothing)
             worst = max(float(np.nanmax(np.append(angle_deg(a, b), 0.0)))
                         for i, a in enumerate(normals) for b in normals[i + 1:])
             if worst >= self.smooth_deg:
-                out[ei] = sizing.sharp_edge_request(self.shape.Edges[ei - 1], pts,
+                out[ei] = sizing.sharp_edge_request(self.edges[ei - 1], pts,
                                                     [self.infos[f - 1] for f in faces], self.options)
         return out
 
@@ -540,8 +543,8 @@ class _Plan:
             edges = [ei for ei in set(self.face_edges[fi]) if ei in self.edge_samples]
             # (only on faces that folded: elsewhere it would push counts into neighbours
             # and change their element shapes, on a torus for the worse)
-            spacing = [self.shape.Edges[ei - 1].Length / requests.get(ei, 1) for ei in edges
-                       if fi in self.fallbacks and type(self.shape.Edges[ei - 1].Curve).__name__ != "Line"]
+            spacing = [self.edges[ei - 1].Length / requests.get(ei, 1) for ei in edges
+                       if fi in self.fallbacks and type(self.edges[ei - 1].Curve).__name__ != "Line"]
             sizes = [s for s in [face_plans[fi]["size"]] + spacing if s and s > 0]
             if not sizes:
                 continue
@@ -552,7 +555,7 @@ class _Plan:
                 size = max(size, face_plans[fi]["size"] / FALLBACK_FINER)
             face_plans[fi]["size"] = size
             for ei in edges:
-                n = int(math.ceil(self.shape.Edges[ei - 1].Length / size - 1e-9))
+                n = int(math.ceil(self.edges[ei - 1].Length / size - 1e-9))
                 requests[ei] = max(requests.get(ei, 1), n)
         estimate, per_face, counts = self._estimate(face_plans, requests)
         self.count_sources = self._count_sources(counts, requests)
@@ -573,7 +576,7 @@ class _Plan:
         by refine() after that."""
         if self.size_maps[fi] is None:
             from NagataWB.meshing import sizing
-            self.size_maps[fi] = sizing.freeform_size_map(self.shape.Faces[fi - 1], self.infos[fi - 1], self.options)
+            self.size_maps[fi] = sizing.freeform_size_map(self.faces[fi - 1], self.infos[fi - 1], self.options)
         return self.size_maps[fi]
 
     def _map_edge_request(self, ei, smap, pts):
@@ -585,7 +588,7 @@ class _Plan:
         grow 9 602 -> 31 470 patches in three refinements: not used until understood.)"""
         from NagataWB.meshing import sizing
         h = sizing.map_sizes(smap, pts)
-        return max(1, int(math.ceil(self.shape.Edges[ei - 1].Length / float(h.min()) - 1e-9)))
+        return max(1, int(math.ceil(self.edges[ei - 1].Length / float(h.min()) - 1e-9)))
 
     def _edge_request(self, fi, ei, info, steps, pts):
         from NagataWB.meshing import sizing
@@ -593,7 +596,7 @@ class _Plan:
         if info.surface is None and "u" in steps:
             # free-form: the edge's (u, v) on the face, projected once and kept
             if (fi, ei) not in self.edge_uv:
-                self.edge_uv[(fi, ei)] = sizing.face_parameters(self.shape.Faces[fi - 1], pts)
+                self.edge_uv[(fi, ei)] = sizing.face_parameters(self.faces[fi - 1], pts)
             uv = self.edge_uv[(fi, ei)]
         return sizing.edge_request(info, steps, pts, uv)
 
@@ -650,7 +653,7 @@ class _Plan:
             edges = [ei for ei in set(self.face_edges[fi]) if ei in self.edge_samples]
             pts, spacing, owner = [], [], []
             for ei in edges:
-                e = self.shape.Edges[ei - 1]
+                e = self.edges[ei - 1]
                 n = requests.get(ei, 1)
                 p = np.array([tuple(v) for v in e.discretize(n + 1)])
                 pts.append(p)
@@ -660,7 +663,7 @@ class _Plan:
                 continue
             pts, spacing, owner = np.concatenate(pts), np.concatenate(spacing), np.concatenate(owner)
             for ei in edges:
-                e = self.shape.Edges[ei - 1]
+                e = self.edges[ei - 1]
                 other = owner != ei
                 samples = self.edge_samples[ei]
                 d = np.linalg.norm(samples[:, None, :] - pts[None, other, :], axis=2)
@@ -698,10 +701,10 @@ class _Plan:
                 n = counts.get(e[0], 1) * counts.get(e[1], 1)
             elif face_plans[fi].get("size_map") is not None:
                 from NagataWB.meshing import sizing
-                n = max(boundary, sizing.size_map_patches(face_plans[fi]["size_map"], self.shape.Faces[fi - 1].Area))
+                n = max(boundary, sizing.size_map_patches(face_plans[fi]["size_map"], self.faces[fi - 1].Area))
             elif face_plans[fi].get("size"):
                 h = face_plans[fi]["size"]
-                n = max(boundary, int(meshplan.free_mesh_elements(self.shape.Faces[fi - 1].Area, h)))
+                n = max(boundary, int(meshplan.free_mesh_elements(self.faces[fi - 1].Area, h)))
             else:
                 n = 2 * boundary
             per_face[fi] = n
@@ -764,7 +767,7 @@ class _Plan:
             if fi not in mesh.faces:
                 continue                  # no route meshed it: left out, reported failed
             fm = mesh.faces[fi]
-            face = self.shape.Faces[fi - 1]
+            face = self.faces[fi - 1]
             tri = np.asarray(fm.tri, np.int64).reshape(-1, 3)
             quad = np.asarray(fm.quad, np.int64).reshape(-1, 4)
             ids = np.asarray(fm.node_ids, np.int64)
@@ -823,7 +826,7 @@ class _Plan:
         faces_of, tolerance = {}, {}
         for ei, ids in mesh.edges.items():
             faces = self.edge_faces.get(ei, ())
-            tol = self.shape.Edges[ei - 1].Tolerance
+            tol = self.edges[ei - 1].Tolerance
             for i in ids:
                 faces_of.setdefault(int(i), set()).update(faces)
                 tolerance[int(i)] = max(tolerance.get(int(i), 0.0), tol)
@@ -858,7 +861,7 @@ class _Plan:
             ids = mesh.edges.get(ei)
             faces = [f for f in faces if f in mesh.faces]      # (not a face left out)
             if ids is not None and len(ids) >= 2 and len(self.edge_faces[ei]) == 1 and faces:
-                edge = self.shape.Edges[ei - 1]
+                edge = self.edges[ei - 1]
                 if type(edge.Curve).__name__ != "Line" and self.infos[faces[0] - 1].kind == "plane":
                     # a plane's free curved edge is its outline: its curve follows the
                     # edge's tangents (the plane's one normal alone would make chords; on a
@@ -876,7 +879,7 @@ class _Plan:
             if worst < smooth_deg:
                 continue
             self.sharp_edges.append(ei)
-            edge = self.shape.Edges[ei - 1]
+            edge = self.edges[ei - 1]
             tangents = _edge_tangents(edge, asm.nodes[np.asarray(ids)])
             surfaces = [self.infos[f - 1].surface for f in faces]
             if len(faces) == 2 and all(s is not None for s in surfaces):
@@ -939,7 +942,7 @@ class _Plan:
         """What face fi is measured against: its recognised surface, else the CAD face."""
         if info.surface is not None:
             return _reference_surface(info, self.options.flip)
-        return verify.FaceReference(self.shape.Faces[fi - 1], flip=self.options.flip)
+        return verify.FaceReference(self.faces[fi - 1], flip=self.options.flip)
 
     def remeasure(self, model, verify, changed):
         """After straightening: the patches whose curves changed ({kind: mask over the
@@ -1004,7 +1007,7 @@ class _Plan:
                 # smaller sizes only around the patches that miss, by their own ratios
                 from NagataWB.meshing import sizing
                 centres, ratios = self.patch_errors[fi]
-                floor = sizing.MIN_SIZE_FRACTION * self.shape.Faces[fi - 1].BoundBox.DiagonalLength
+                floor = sizing.MIN_SIZE_FRACTION * self.faces[fi - 1].BoundBox.DiagonalLength
                 self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres, ratios, min_size=floor)
                 continue
             if folded and fi not in self.fallbacks:
@@ -1032,7 +1035,7 @@ class _Plan:
             for ei in set(self.face_edges[fi]):
                 if ei in sweep:
                     continue      # exact with one element along an extrusion's sweep
-                if ei in self.used_counts and type(self.shape.Edges[ei - 1].Curve).__name__ != "Line":
+                if ei in self.used_counts and type(self.edges[ei - 1].Curve).__name__ != "Line":
                     self.count_floor[ei] = max(self.count_floor.get(ei, 1),
                                                int(math.ceil(self.used_counts[ei] * factor - 1e-9)))
 
@@ -1041,7 +1044,7 @@ class _Plan:
         the file leaves between a face and its boundary, which the patches cannot close
         (they follow the edges, shared with the neighbours)."""
         import FreeCAD
-        surface = self.shape.Faces[fi - 1].Surface
+        surface = self.faces[fi - 1].Surface
         worst = 0.0
         for ei in set(self.face_edges[fi]):
             for p in self.edge_samples.get(ei, ()):
@@ -1057,7 +1060,7 @@ class _Plan:
             return False
         opt = self.options
         patches = max(1, self.patch_counts.get(fi, 1))
-        element = math.sqrt(self.shape.Faces[fi - 1].Area / patches)
+        element = math.sqrt(self.faces[fi - 1].Area / patches)
         slope_deg = math.degrees(math.atan2(offset, element))
         return ((opt.normal_deg is not None and slope_deg >= BOUNDARY_GAP_SHARE * opt.normal_deg)
                 or (opt.distance is not None and offset >= BOUNDARY_GAP_SHARE * opt.distance))

@@ -343,10 +343,11 @@ def _pole_requests(shape, topo, requested, face_plans):
     give an unrequested all-degenerate direction a count from the other direction and the
     face's aspect ratio (mid iso-curve lengths)."""
     extra = {}
+    faces = shape.Faces
     for f in topo:
         if not f["structured"] or len(f["edges"]) != 4 or not f["degenerate"]:
             continue
-        face = shape.Faces[f["index"] - 1]
+        face = faces[f["index"] - 1]
         e = f["edges"]
         for d, (a, b) in enumerate(((0, 2), (1, 3))):
             pair = [e[a], e[b]]
@@ -491,7 +492,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     for f in topo:
         fi = f["index"]
         chain = ROUTES_STRUCTURED if f["structured"] else ROUTES_FREE
-        graded = bool(edge_profiles) and any(index_of(e) in edge_profiles for e in shape.Faces[fi - 1].Edges)
+        graded = bool(edge_profiles) and any(index_of(e) in edge_profiles for e in build.faces[fi - 1].Edges)
         if graded and not f["structured"] and fi not in cusp_faces:
             # gmsh's own transfinite edges are uniform: it would not follow graded boundary
             # nodes, and moving its nodes onto them makes slivers
@@ -539,9 +540,9 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             for fi in routes:
                 while fi not in done and routes[fi] and routes[fi][0] == "occ-tri":
                     routes[fi].pop(0)
-                    boundary_count = sum(counts.get(index_of(e), 1) for e in shape.Faces[fi - 1].Edges
+                    boundary_count = sum(counts.get(index_of(e), 1) for e in build.faces[fi - 1].Edges
                                          if not e.Degenerated)
-                    if fi in candidates and _near_plan(candidates[fi][1], shape.Faces[fi - 1],
+                    if fi in candidates and _near_plan(candidates[fi][1], build.faces[fi - 1],
                                                        face_plans.get(fi, {}), boundary_count):
                         # a gmsh mesh near the planned sizes whose only fault is a sliver
                         # beats OCC's triangulation, which ignores them (a cylinder of the
@@ -700,6 +701,7 @@ class _GmshRunner:
 
     def __init__(self, shape, name, face_limit, poll, keep_dir, workers, progress=None):
         self.shape, self.name, self.face_limit, self.poll = shape, name, face_limit, poll
+        self.faces = shape.Faces      # (each access of shape.Faces builds a list)
         self.progress = progress
         self.seconds = {}        # face -> seconds gmsh spent on it (all its routes)
         self.keep_dir = keep_dir
@@ -725,7 +727,7 @@ class _GmshRunner:
             os.makedirs(d)
             for fi in g:
                 if jobs[fi].get("brep"):
-                    self.shape.Faces[fi - 1].exportBrep(os.path.join(d, jobs[fi]["brep"]))
+                    self.faces[fi - 1].exportBrep(os.path.join(d, jobs[fi]["brep"]))
             with open(os.path.join(d, "jobs.json"), "w") as fh:
                 json.dump({"scale": max(self.shape.BoundBox.DiagonalLength, 1e-12),
                            "jobs": [jobs[fi] for fi in g]}, fh)
@@ -848,6 +850,7 @@ class _FaceBuilder:
 
     def __init__(self, shape, edge_nodes, name, graded=()):
         self.shape, self.name = shape, name
+        self.faces, self.edges = shape.Faces, shape.Edges    # (each access builds a list)
         self.graded = set(graded)     # edges with graded nodes (gmsh's are uniform there)
         self.seconds = {}             # face -> seconds of the in-process grid route
         self.smooth_runs = {}         # face -> node ids of its curved CAD edges
@@ -869,7 +872,7 @@ class _FaceBuilder:
 
     # -- jobs for the worker
     def job(self, fi, route, algorithm, fp, counts, edge_ids, loops):
-        face = self.shape.Faces[fi - 1]
+        face = self.faces[fi - 1]
         size = fp.get("size")
         job = {"id": fi, "route": "occ" if route.startswith("occ") else "plane",
                "algorithm": int(algorithm),
@@ -931,7 +934,7 @@ class _FaceBuilder:
             if apex is None:
                 raise boundary.BoundaryError("no two sides of the triangle have equal counts")
         ids, uv = boundary.transfinite_grid(loop, apex)
-        face = self.shape.Faces[fi - 1]
+        face = self.faces[fi - 1]
         inner = ids < 0
         xyz = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in uv[inner]]).reshape(-1, 3)
         ids = ids.copy()
@@ -951,7 +954,7 @@ class _FaceBuilder:
         triangle edge (the boundary conforms) and nothing folds."""
         import FreeCAD
         from scipy.spatial import Delaunay
-        face = self.shape.Faces[fi - 1]
+        face = self.faces[fi - 1]
         su, sv = boundary.metric_scales(face, np.concatenate([lp.uv() for lp in loops]))
         scale = np.array([su, sv])
         spacing = np.median([d for lp in loops for d in np.linalg.norm(
@@ -1030,7 +1033,7 @@ class _FaceBuilder:
                             node_uv, structured=False, quads=False)
 
     def from_plane(self, fi, data, loops, job, fp):
-        face = self.shape.Faces[fi - 1]
+        face = self.faces[fi - 1]
         su, sv = job["scales"]
         xy = data["node_xyz"][:, :2]
         uv = xy / np.array([su, sv])
@@ -1052,7 +1055,7 @@ class _FaceBuilder:
 
     def from_occ(self, fi, data, edge_ids, fp):
         import FreeCAD
-        face = self.shape.Faces[fi - 1]
+        face = self.faces[fi - 1]
         xyz = data["node_xyz"]
         gid = np.full(len(xyz), -1, np.int64)
         for key, rows in data.items():
@@ -1121,7 +1124,7 @@ class _FaceBuilder:
         (the Nagata patch of a sliver bulges): try the next route, keeping this mesh in
         case no route does better.  Planes are exact with any element (plane: the face
         is one, also when its surface is a B-spline the caller recognised as a plane)."""
-        if plane or type(self.shape.Faces[fi - 1].Surface).__name__ == "Plane":
+        if plane or type(self.faces[fi - 1].Surface).__name__ == "Plane":
             return
         pts = self.node_xyz(slice(None))
         tri = np.concatenate([fm.tri, fm.quad[fm.quad[:, 0] == fm.quad[:, 3]][:, :3]]) \
@@ -1145,7 +1148,7 @@ class _FaceBuilder:
     def _finish(self, fi, tri, quad, tri_uv, quad_uv, node_uv, structured, quads):
         """Drop what a pole collapses, put quads in [P, B, C, P] form, split quads when
         triangles are wanted, orient by the face and check the result."""
-        face = self.shape.Faces[fi - 1]
+        face = self.faces[fi - 1]
         tri = np.asarray(tri, np.int64).reshape(-1, 3)
         quad = np.asarray(quad, np.int64).reshape(-1, 4)
         tri_uv = np.asarray(tri_uv, float).reshape(-1, 3, 2)
@@ -1221,11 +1224,11 @@ class _FaceBuilder:
             used[fm.node_ids] = True
         edges, degenerate = {}, {}
         index_of = edge_index(self.shape)
-        on_meshed = {index_of(e) for fi in done for e in self.shape.Faces[fi - 1].Edges}
+        on_meshed = {index_of(e) for fi in done for e in self.faces[fi - 1].Edges}
         for ei, ids in edge_ids.items():
             if ei not in on_meshed:
                 continue
-            edge = self.shape.Edges[ei - 1]
+            edge = self.edges[ei - 1]
             if edge.Degenerated:
                 if used[ids[0]]:
                     degenerate[ei] = int(ids[0])
