@@ -9,6 +9,8 @@ import os
 import re
 import sys
 
+import numpy as np
+
 from NagataWB.errors import InputError, InternalError
 
 FREECAD_LIBS = ("/usr/lib/freecad-python3/lib", "/usr/lib/freecad/lib")
@@ -165,32 +167,62 @@ def edge_report(shell):
     return consistent, free, nonmanifold
 
 
-def _face_signature(face):
-    return face.Area, face.CenterOfMass, face.BoundBox
+def _face_signatures(faces):
+    """(F, 10) per face: area, centre of mass, bounding box (min xyz, max xyz)."""
+    rows = []
+    for face in faces:
+        c, b = face.CenterOfMass, face.BoundBox
+        rows.append((face.Area, c.x, c.y, c.z, b.XMin, b.YMin, b.ZMin, b.XMax, b.YMax, b.ZMax))
+    return np.array(rows, float).reshape(-1, 10)
+
+
+# candidates kept per face while matching (most faces match one old face at cost ~0)
+MATCH_CANDIDATES = 8
+
+
+def _match_costs(new, old, size):
+    """(N, M) matching costs: centre and box distances over the size, relative area."""
+    centre = np.linalg.norm(new[:, None, 1:4] - old[None, :, 1:4], axis=2)
+    box = np.abs(new[:, None, 4:] - old[None, :, 4:]).sum(axis=2)
+    area = np.abs(new[:, None, 0] - old[None, :, 0]) / np.maximum(
+        np.maximum(new[:, None, 0], old[None, :, 0]), 1e-300)
+    return (centre + box) / size + area
 
 
 def _match_faces(new_faces, old_faces, size):
     """face_map[k] = 1-based number of the old face that new face k (0-based) comes from.
 
     Sewing and reorienting keep the geometry of each face: match on centre of mass, area
-    and bounding box; greedy by cost, one-to-one."""
-    old = [_face_signature(f) for f in old_faces]
-    costs = []
-    for k, face in enumerate(new_faces):
-        area, com, box = _face_signature(face)
-        for j, (a2, c2, b2) in enumerate(old):
-            cost = ((com - c2).Length + abs(box.XMin - b2.XMin) + abs(box.XMax - b2.XMax)
-                    + abs(box.YMin - b2.YMin) + abs(box.YMax - b2.YMax)
-                    + abs(box.ZMin - b2.ZMin) + abs(box.ZMax - b2.ZMax)) / size \
-                + abs(area - a2) / max(area, a2, 1e-300)
-            costs.append((cost, k, j))
-    costs.sort()
-    face_map = [None] * len(new_faces)
-    used = set()
-    for cost, k, j in costs:
-        if face_map[k] is None and j not in used:
-            face_map[k] = j + 1
-            used.add(j)
+    and bounding box; greedy by cost, one-to-one. (Each face's cheapest candidates first,
+    in numpy: a Python loop over all pairs took 4.8 s for the 1 018 faces of
+    pyocc_11752.stp.)"""
+    new, old = _face_signatures(new_faces), _face_signatures(old_faces)
+    face_map = [None] * len(new)
+    if not len(new) or not len(old):
+        return face_map
+    used = np.zeros(len(old), bool)
+    todo = np.arange(len(new))
+    while len(todo):
+        free = np.flatnonzero(~used)
+        if not len(free):
+            break
+        k = min(MATCH_CANDIDATES, len(free))
+        pairs = []
+        step = max(1, 2_000_000 // len(free))       # memory: step x free costs at once
+        for start in range(0, len(todo), step):
+            rows = todo[start:start + step]
+            cost = _match_costs(new[rows], old[free], size)
+            best = np.argpartition(cost, k - 1, axis=1)[:, :k]
+            pairs.append(np.stack([np.take_along_axis(cost, best, axis=1).ravel(),
+                                   np.repeat(rows, k), free[best].ravel()], axis=1))
+        pairs = np.concatenate(pairs)
+        for cost, row, j in pairs[np.argsort(pairs[:, 0], kind="stable")].tolist():
+            row, j = int(row), int(j)
+            if face_map[row] is None and not used[j]:
+                face_map[row] = j + 1
+                used[j] = True
+        # a face whose candidates all went to others: again, against what is left
+        todo = np.array([r for r in todo.tolist() if face_map[r] is None], np.int64)
     return face_map
 
 

@@ -219,3 +219,21 @@ def test_shape_from_faces():
 def test_import_freecad_returns_modules():
     fc, part = cad.import_freecad()
     assert fc is FreeCAD and part is Part
+
+
+def test_faces_are_matched_back_one_to_one_after_shuffling():
+    """_match_faces maps rebuilt faces back to the input's numbers: the 123 faces of the
+    impeller (116 congruent small planes among them) shuffled, and the 12 faces of two
+    boxes where six pairs coincide (each pair's cheapest candidates are the same two old
+    faces), come back as the permutation, one to one."""
+    import random
+    shape = cad.read_shape(os.path.join(SHARED_CAD, "gmsh_1385_Laufrad_1000.stp"))
+    faces = shape.Faces
+    order = list(range(len(faces)))
+    random.Random(1).shuffle(order)
+    got = cad._match_faces([faces[i] for i in order], faces, shape.BoundBox.DiagonalLength)
+    assert got == [i + 1 for i in order]
+    twice = Part.makeBox(1, 2, 3).Faces + Part.makeBox(1, 2, 3).Faces
+    got = cad._match_faces(twice[::-1], twice, 4.0)
+    assert sorted(got) == list(range(1, 13))
+    assert all((g - 1) % 6 == (11 - k) % 6 for k, g in enumerate(got))
