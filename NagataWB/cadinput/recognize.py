@@ -25,6 +25,9 @@ TWO_PI = 2.0 * math.pi
 NATIVE = {"Plane", "Cylinder", "Cone", "Sphere", "Toroid"}
 FLAT_CONE_RAD = 1e-7      # a native cone this close to a 90 deg semi-angle is a plane
 GRID = 16          # samples per parameter direction for fitting and verification
+# (a surface OCC names needs no fit: its grid only checks it and gives its sense; 16 x 16
+# there cost 10 s of the 28 s recognising pyocc_11752.stp's 1 018 faces)
+GRID_NATIVE = 6
 EDGE_SAMPLES = 64  # points per boundary edge for extents and verification
 
 
@@ -443,7 +446,7 @@ def recognize(face, rel_tol=1e-6):
     source_type = type(surface_obj).__name__
     base = _unwrap(surface_obj)
     native = base if type(base).__name__ in NATIVE else None
-    uv, P, N = _grid_samples(face)
+    uv, P, N = _grid_samples(face, GRID if native is None else GRID_NATIVE)
     F = _boundary_points(face)
     allpts = np.vstack([P, F]) if len(P) else F
     size = float(np.linalg.norm(allpts.max(axis=0) - allpts.min(axis=0))) if len(allpts) else 0.0
