@@ -19,6 +19,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from core.surfaces import angle_deg
+from NagataWB.cadinput import faceeval
 from NagataWB.meshing import meshplan
 
 
@@ -850,7 +851,7 @@ class _Plan:
         if info.surface is not None:
             pts = info.surface.foot(nodes[quad].mean(axis=1))
         else:
-            pts = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in cuv])
+            pts = faceeval.values(face, cuv)
         return pts, cuv
 
     def _join_edges(self, asm, mesh):

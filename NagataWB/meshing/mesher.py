@@ -47,6 +47,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from NagataWB.cadinput import faceeval
 from NagataWB.meshing import boundary, meshplan
 from NagataWB import childproc
 from NagataWB.errors import InputError, MeshError
@@ -936,7 +937,7 @@ class _FaceBuilder:
         ids, uv = boundary.transfinite_grid(loop, apex)
         face = self.faces[fi - 1]
         inner = ids < 0
-        xyz = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in uv[inner]]).reshape(-1, 3)
+        xyz = faceeval.values(face, uv[inner])
         ids = ids.copy()
         ids[inner] = self._new_nodes(xyz)
         quad = boundary.grid_quads(ids)
@@ -1023,7 +1024,7 @@ class _FaceBuilder:
         missing = sum(1 for a, b in np.sort(segments, axis=1).tolist() if (a, b) not in have)
         if missing:
             raise MeshError("mesher: face %d: the triangulation lost %d boundary segments" % (fi, missing))
-        xyz = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in uv]).reshape(-1, 3)
+        xyz = faceeval.values(face, uv)
         gid = np.concatenate([bids, self._new_nodes(xyz)])
         alluv = np.concatenate([buv, uv])
         node_uv = {}
@@ -1042,7 +1043,7 @@ class _FaceBuilder:
         if len(xy) < nb:
             raise MeshError("mesher: face %d: the plane mesh lost boundary points" % fi)
         inner_uv = uv[nb:]
-        xyz = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in inner_uv]).reshape(-1, 3)
+        xyz = faceeval.values(face, inner_uv)
         _check_stretch(fi, np.concatenate([self.node_xyz(bids), xyz]), xy, data["tri"], data["quad"])
         gid = np.concatenate([bids, self._new_nodes(xyz)])
         tri, quad = gid[data["tri"]], gid[data["quad"]]
@@ -1098,7 +1099,7 @@ class _FaceBuilder:
             rows[gid[used]] = np.flatnonzero(used)
             uv = np.array(given, float)[rows[pts_ids]]
             ok = np.isfinite(uv).all(axis=1)
-            back = np.array([tuple(face.valueAt(float(a), float(b))) for a, b in uv[ok]]).reshape(-1, 3)
+            back = faceeval.values(face, uv[ok])
             far = np.linalg.norm(back - pts[ok], axis=1) > 10 * self.tol
             uv[np.flatnonzero(ok)[far]] = np.nan
         for k in np.flatnonzero(~np.isfinite(uv).all(axis=1)):
@@ -1198,7 +1199,7 @@ class _FaceBuilder:
             tri_uv = np.concatenate([tri_uv, quv[rows, first], quv[rows, second]])
             quad, quad_uv = quad[~bad], quad_uv[~bad]
         node_uv_arr = np.array([node_uv[i] for i in ids.tolist()], float).reshape(-1, 2)
-        back = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in node_uv_arr]).reshape(-1, 3)
+        back = faceeval.values(face, node_uv_arr)
         uv_error = float(np.linalg.norm(back - pts, axis=1).max()) if len(pts) else 0.0
         poles = [e.Vertexes[0].Point for e in face.Edges if e.Degenerated]
         pole_ids = []
@@ -1346,13 +1347,6 @@ def _element_uv(conn, local, uv, pole_mask, surface, face):
     return corner
 
 
-def _normal_at(face, u, v):
-    try:
-        return tuple(face.normalAt(u, v))
-    except Exception:       # OCC has no normal at a pole
-        return (0.0, 0.0, 0.0)
-
-
 def _orient(tri, tri_uv, quad, quad_uv, nodes, face):
     """The face's elements (tri, quad) made one consistent orientation along their shared
     edges, that of face.normalAt at their corners by a vote weighted by |normal . n| per
@@ -1375,7 +1369,7 @@ def _orient(tri, tri_uv, quad, quad_uv, nodes, face):
         # side of a seam or of a small tube; a pole corner's normal is outvoted)
         flat = corner_uv.reshape(-1, 2)
         key, inverse = np.unique(np.round(flat, 12), axis=0, return_inverse=True)
-        at = np.array([_normal_at(face, float(u), float(v)) for u, v in key])
+        at = faceeval.normals(face, key)
         n = at[inverse.ravel()].reshape(corner_uv.shape[0], corner_uv.shape[1], 3).sum(axis=1)
         gn = np.einsum("ij,ij->i", g, n)
         votes.append(gn < 0)

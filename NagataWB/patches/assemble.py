@@ -28,6 +28,7 @@ import numpy as np
 from core.model import ContactModel
 from core.nagata import QUAD_EDGES, TRI_EDGES, normal_edge_c, tangent_edge_c
 from core.surfaces import Cone, Plane, angle_deg
+from NagataWB.cadinput import faceeval
 
 
 def _unit(v):
@@ -45,7 +46,7 @@ def face_node_normals(face, info, points, uv):
     # a node whose (u, v), from the file's p-curves, is elsewhere on the surface than the
     # node itself (p-curves 2.3 mm off their 3D edges in gmsh_mesh_T106_V3.step): the
     # normal at the node's own foot point, which the verification measures against
-    back = np.array([tuple(face.valueAt(float(u), float(v))) for u, v in uv]).reshape(-1, 3)
+    back = faceeval.values(face, uv)
     off = np.linalg.norm(back - points, axis=1)
     tol = 1e-7 * max(face.BoundBox.DiagonalLength, 1e-300)
     for k in np.flatnonzero(off > tol):
@@ -55,10 +56,7 @@ def face_node_normals(face, info, points, uv):
             continue
         if (face.valueAt(u, v) - FreeCAD.Vector(*points[k])).Length < off[k]:
             uv[k] = (u, v)
-    out = np.empty((len(points), 3))
-    for k, (u, v) in enumerate(uv):
-        out[k] = _normal_near(face, float(u), float(v))
-    return _unit(out)
+    return _unit(faceeval.normals(face, uv, undefined=lambda u, v: _normal_near(face, u, v)))
 
 
 def _normal_near(face, u, v):

@@ -237,3 +237,27 @@ def test_faces_are_matched_back_one_to_one_after_shuffling():
     got = cad._match_faces(twice[::-1], twice, 4.0)
     assert sorted(got) == list(range(1, 13))
     assert all((g - 1) % 6 == (11 - k) % 6 for k, g in enumerate(got))
+
+
+def test_face_evaluation_in_closed_form_is_occ_s():
+    """faceeval.values and .normals give face.valueAt and face.normalAt: in closed form
+    on planes and cylinders (either side, either orientation, a rotated frame), point by
+    point on the rest."""
+    import numpy as np
+    from NagataWB.cadinput import faceeval
+    rng = np.random.default_rng(3)
+    tube = Part.makeCylinder(4, 10, Vector(1, 2, 3), Vector(1, 1, 2)).cut(
+        Part.makeCylinder(2, 10, Vector(1, 2, 3), Vector(1, 1, 2)))
+    faces = tube.Faces + [f.reversed() for f in tube.Faces] + models.sphere(5.0).Faces \
+        + models.bspline_sheet().Faces
+    kinds = set()
+    for face in faces:
+        kinds.add((type(face.Surface).__name__, face.Orientation))
+        u0, u1, v0, v1 = face.ParameterRange
+        uv = np.column_stack([rng.uniform(u0, u1, 30), rng.uniform(v0, v1, 30)])
+        want = np.array([tuple(face.valueAt(*p)) for p in uv])
+        assert np.abs(faceeval.values(face, uv) - want).max() <= 1e-12 * face.BoundBox.DiagonalLength
+        want = np.array([tuple(face.normalAt(*p)) for p in uv])
+        assert np.abs(faceeval.normals(face, uv) - want).max() <= 1e-12
+    assert {("Cylinder", "Forward"), ("Cylinder", "Reversed"), ("Plane", "Forward"),
+            ("Plane", "Reversed"), ("Sphere", "Forward")} <= kinds
