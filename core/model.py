@@ -71,18 +71,17 @@ class ContactModel:
 
     # ------------------------------------------------------------ native JSON
     def to_dict(self):
-        patches = []
-        order = []
-        for kind in self.KINDS:
-            b = self.blocks[kind]
-            for i in range(len(b["conn"])):
-                order.append((int(b["face"][i]), kind, i))
         # patches grouped by face, triangles before quads within a face: stable and readable
-        order.sort(key=lambda t: (t[0], self.KINDS.index(t[1]), t[2]))
-        for face, kind, i in order:
-            b = self.blocks[kind]
-            patches.append({"face": face, "nodes": b["conn"][i].tolist(),
-                            "normals": b["normals"][i].tolist(), "c": b["c"][i].tolist()})
+        face = np.concatenate([np.asarray(self.blocks[k]["face"], np.int64) for k in self.KINDS])
+        kind = np.concatenate([np.full(len(self.blocks[k]["conn"]), j) for j, k in enumerate(self.KINDS)])
+        row = np.concatenate([np.arange(len(self.blocks[k]["conn"])) for k in self.KINDS])
+        order = np.lexsort((row, kind, face))
+        # (whole arrays to lists at once: row by row took seconds on 277 697 patches)
+        lists = [{key: self.blocks[k][key].tolist() for key in ("conn", "normals", "c")}
+                 for k in self.KINDS]
+        patches = [{"face": f, "nodes": lists[k]["conn"][i], "normals": lists[k]["normals"][i],
+                    "c": lists[k]["c"][i]}
+                   for f, k, i in zip(face[order].tolist(), kind[order].tolist(), row[order].tolist())]
         doc = {"format": FORMAT, "version": VERSION, "source": self.source,
                "length_unit": self.length_unit, "tolerance": self.tolerance,
                "nodes": self.nodes.tolist(), "faces": self.faces, "patches": patches}
@@ -189,8 +188,18 @@ def _clean(obj):
 
 def dumps(model):
     """Native JSON text; deterministic (same model, same bytes)."""
-    doc = json.loads(json.dumps(model.to_dict(), default=_json_default))
-    return json.dumps(_clean(doc), indent=None, separators=(",", ":"), allow_nan=False) + "\n"
+    doc = model.to_dict()
+    # the nodes and patches, nearly all of the text, are cleaned only if numpy finds a
+    # value that is not finite (cleaning them value by value took most of the 26 s that
+    # writing 277 697 patches of pyocc_11752.stp took)
+    finite = np.isfinite(model.nodes).all() and all(
+        np.isfinite(b[k]).all() for b in model.blocks.values() for k in ("normals", "c"))
+    keys = list(doc)
+    heavy = {k: doc.pop(k) for k in ("nodes", "patches")} if finite else {}
+    doc = _clean(json.loads(json.dumps(doc, default=_json_default)))
+    doc = {k: heavy[k] if k in heavy else doc[k] for k in keys}       # (the same key order)
+    return json.dumps(doc, indent=None, separators=(",", ":"), allow_nan=False,
+                      default=_json_default) + "\n"
 
 
 def loads(text, name="<json>"):
