@@ -311,6 +311,9 @@ CHAIN_RATIO, CHAIN_SLACK = 3.0, 8
 FALLBACK_FINER = 4.0
 # a graded plane's edge spacing at most this times the size grown from the rest of its boundary
 QUALITY_JUMP = 2.0
+# a free curved face whose finest boundary spacing is this many times below its element
+# size grows its elements from the boundary at PLANE_GRADING (see mesh_plan)
+GROW_RATIO = 4.0
 # a face whose error fell slower than step^SLOW_ORDER in each of its last two refinements
 # is not refined further (the mesh is not what limits it)
 SLOW_ORDER = 0.5
@@ -558,6 +561,13 @@ class _Plan:
             for ei in edges:
                 n = int(math.ceil(self.edges[ei - 1].Length / size - 1e-9))
                 requests[ei] = max(requests.get(ei, 1), n)
+            finest = min((self.edges[ei - 1].Length / requests.get(ei, 1) for ei in edges), default=size)
+            if finest * GROW_RATIO < size:
+                # a boundary far finer than the face (narrow free-form neighbours): the
+                # interior grows from it to the face's size; gmsh spreading the boundary's
+                # spacing over the face filled a cylinder of occt_Ball.brep with 84 270
+                # triangles, 66 times its estimate
+                face_plans[fi]["grow"] = PLANE_GRADING
         estimate, per_face, counts = self._estimate(face_plans, requests)
         self.count_sources = self._count_sources(counts, requests)
         self.estimates = per_face
@@ -1029,9 +1039,15 @@ class _Plan:
             self.factors[fi] = factor
             self.refinement[fi] *= factor
             # relative to the counts the face got, which its neighbours may have raised
-            # far above its own rule's: else refining it can leave its mesh unchanged
+            # far above its own rule's: else refining a grid can leave its mesh unchanged
             # (curved edges only: along a straight edge of a ruled face the rules ask
-            # for nothing, and extra counts there only spread into the neighbours)
+            # for nothing, and extra counts there only spread into the neighbours). Not
+            # on a free mesh, which its own element size refines: its boundary's counts,
+            # raised by narrow free-form neighbours, grew by the factor each pass and
+            # filled a cylinder of occt_Ball.brep with 253 073 triangles, 113 times its
+            # estimate
+            if fi in self.unstructured:
+                continue
             sweep = self.extrusions.get(fi, {}).get("generators", ())
             for ei in set(self.face_edges[fi]):
                 if ei in sweep:

@@ -879,7 +879,9 @@ class _FaceBuilder:
                "algorithm": int(algorithm),
                # (plane-tri: the plane route without recombination, whose quads can fold)
                "quads": bool(fp.get("quads", False)) and route != "plane-tri",
-               "size": float(size) if size else None, "grading": fp.get("grading")}
+               "size": float(size) if size else None,
+               # (a free curved face's "grow": graded like a plane, but on its own route)
+               "grading": fp.get("grading") or fp.get("grow")}
         size_map = fp.get("size_map")
         if size_map is not None and len(size_map):
             size_map = np.asarray(size_map, float).reshape(-1, 4)
