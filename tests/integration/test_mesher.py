@@ -799,3 +799,26 @@ def test_a_face_whose_every_route_folds_takes_the_least_folded_mesh(monkeypatch)
     assert fm.attempts[-1][0] == "taken" and "1 of its" in fm.attempts[-1][1], fm.attempts
     assert all("folded" in why for route, why in fm.attempts[:-1]), fm.attempts
     check_mesh(cyl, r)
+
+
+def test_a_free_face_grows_from_a_fine_boundary_when_asked():
+    """A free cylinder side of 2 mm elements whose one rim is cut into 600 (0.1 mm):
+    gmsh spreads that spacing over the face (about 12 000 triangles here); with "grow"
+    (pipeline.GROW_RATIO) the elements grow from the rim to 2 mm (about 2 200), as
+    they should have on a cylinder of occt_Ball.brep beside narrow B-spline strips."""
+    cyl = Part.makeCylinder(10, 20)
+    side = next(i for i, f in enumerate(cyl.Faces, start=1) if type(f.Surface).__name__ == "Cylinder")
+    index_of = mesher.edge_index(cyl)
+    rim = next(index_of(e) for e in cyl.Faces[side - 1].Edges if type(e.Curve).__name__ == "Circle")
+    counts = counts_by_length(cyl, 2.0)
+    counts[rim] = 600
+    sizes = {}
+    for grow in (None, 1.0):
+        plans = all_faces(cyl, structured=False, quads=False)
+        for plan in plans.values():
+            plan["size"] = 2.0
+        plans[side]["grow"] = grow
+        r = mesher.mesh_shape(cyl, plans, counts, input_name="cylinder")
+        check_mesh(cyl, r)
+        sizes[grow] = len(r.faces[side].tri)
+    assert sizes[1.0] < 0.4 * sizes[None], sizes
