@@ -166,6 +166,16 @@ def convert(source, options=None, name=None):
             options, "%s: meshing, %d of %d faces done (pass %d)" % (name, k, n, p + 1),
             lo + 0.4 * (hi - lo) * k / max(n, 1))
         mesh = plan.mesh(face_plans, edge_counts)
+        lost = plan.lost_faces(mesh)
+        if lost:
+            # faces the last pass meshed that no route meshes now (gmsh hanging on the
+            # finer face, OCC's triangulation folding): back to their last plan, which
+            # meshed, rather than left out
+            _progress(options, "%s: meshing faces %s again as in pass %d" % (
+                name, ", ".join(str(face_map[fi - 1]) for fi in sorted(lost)), refine_pass), lo)
+            plan.restore_lost(lost)
+            face_plans, edge_counts = plan.mesh_plan()
+            mesh = plan.mesh(face_plans, edge_counts)
         timer.lap("mesh")
         _progress(options, "%s: patches (pass %d)" % (name, refine_pass + 1), lo + 0.4 * (hi - lo))
         model = plan.assemble(mesh, assemble)
@@ -375,6 +385,9 @@ class _Plan:
         self.patch_errors = {}   # free-form face -> (patch centres, worst tolerance ratio per patch)
         self.refinement = {i: 1.0 for i in self.sizings}
         self.used_counts = {}    # edge -> elements of the last mesh
+        self.meshed = self.meshed_before = set()   # faces the last mesh and the one before cover
+        self.restored = set()    # faces put back to an earlier pass's plan (restore_lost)
+        self.before_refine = None
         self.count_floor = {}    # edge -> at least this many elements (refined faces)
         self.factors = {}        # face -> its last refinement factor
         self.orders = {}         # face -> convergence order seen in each of its refinements
@@ -748,6 +761,29 @@ class _Plan:
             out[fi] = why
         return out
 
+    def lost_faces(self, mesh):
+        """Faces the last pass meshed that `mesh` leaves out."""
+        return {fi for fi in self.meshed_before if fi not in mesh.faces and fi not in self.restored}
+
+    def restore_lost(self, lost):
+        """Faces of `lost` back to the plan of the last pass (which meshed them), not
+        refined further; the rest keeps this pass's refinement."""
+        snap = self.before_refine
+        for fi in lost:
+            self.refinement[fi] = snap["refinement"][fi]
+            if fi in self.size_maps:
+                self.size_maps[fi] = snap["size_maps"][fi]
+            for ei in set(self.face_edges[fi]):
+                if ei in snap["count_floor"]:
+                    self.count_floor[ei] = snap["count_floor"][ei]
+                else:
+                    self.count_floor.pop(ei, None)
+            for kept, now in ((snap["unstructured"], self.unstructured), (snap["fallbacks"], self.fallbacks)):
+                if fi not in kept:
+                    now.discard(fi)
+            self.frozen.add(fi)
+        self.restored |= set(lost)
+
     def mesh(self, face_plans, edge_counts):
         from NagataWB.meshing import mesher
         mesh = mesher.mesh_shape(self.shape, face_plans, edge_counts,
@@ -756,6 +792,7 @@ class _Plan:
                                  topology=self.topology, progress=self.mesh_progress,
                                  cusps=self.cusp_corners)
         self.used_counts = dict(mesh.edge_counts)
+        self.meshed_before, self.meshed = self.meshed, set(mesh.faces)
         # (the mesher numbers faces as the prepared shape does; the report row says which)
         self.mesh_failed = {fi: re.sub(r"mesher: face \d+: ", "", why) for fi, why in mesh.failed.items()}
         for fi, fm in mesh.faces.items():
@@ -986,6 +1023,10 @@ class _Plan:
         """Smaller steps on failing faces: errors fall like step^3 (normal) to step^4 (radial),
         so a factor of ratio^(1/3), between 1.25 and 2, reaches the tolerance in a pass or two."""
         self.passes += 1
+        # (what restore_lost goes back to for a face the next pass cannot mesh)
+        self.before_refine = {"refinement": dict(self.refinement), "size_maps": dict(self.size_maps),
+                              "count_floor": dict(self.count_floor),
+                              "unstructured": set(self.unstructured), "fallbacks": set(self.fallbacks)}
         for fi, ratio in failing.items():
             past = self.history.setdefault(fi, [])
             past.append(ratio)

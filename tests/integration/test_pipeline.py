@@ -266,6 +266,33 @@ def test_time_limit_stops_refinement_and_reports_the_faces_that_miss():
     assert "Refinement stopped: time limit" in report.to_markdown(result.report)
 
 
+def test_a_face_a_refinement_pass_cannot_mesh_keeps_the_plan_that_meshed_it(monkeypatch):
+    """The second pass's mesher is made to lose one face (as when gmsh hangs on its finer
+    mesh and OCC's triangulation folds: occt_Ball.brep's sphere was left out after four
+    passes had meshed it); the rest of that run is real. The face goes back to its first
+    pass's plan, is meshed again and covered, and refined no further."""
+    from NagataWB.meshing import mesher
+    real, calls = mesher.mesh_shape, []
+    options = pipeline.Options(normal_deg=0.03)
+
+    def losing(shape, face_plans, *args, **kwargs):
+        result = real(shape, face_plans, *args, **kwargs)
+        calls.append(sorted(result.faces))
+        if len(calls) == 2:
+            result.failed[1] = "occ: gmsh took more than 30 s (injected)"
+            del result.faces[1]
+        return result
+    monkeypatch.setattr(mesher, "mesh_shape", losing)
+    result = pipeline.convert(models.sphere_indenter_quarter(), options)
+    assert len(calls) >= 3, "no second pass: the test needs a face that misses at first"
+    assert 1 in calls[0] and calls[2] == calls[0]
+    face = next(f for f in result.report["faces"] if f["index"] == 1)
+    assert face["patches"] > 0 and face["route"] is not None and "reason" not in face
+    assert face["refinement"] == 1.0
+    model = native.loads(native.dumps(result.model))
+    assert (model.blocks["tri"]["face"] == 1).any() or (model.blocks["quad"]["face"] == 1).any()
+
+
 def test_bad_options_are_refused_before_any_work():
     for bad in (dict(radial_percent=0.0), dict(normal_deg=-1.0), dict(distance=float("nan")),
                 dict(elements="hex"), dict(radial_percent=None, normal_deg=None), dict(time_limit=0),
