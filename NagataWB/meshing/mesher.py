@@ -960,8 +960,9 @@ class _FaceBuilder:
         face = self.faces[fi - 1]
         su, sv = boundary.metric_scales(face, np.concatenate([lp.uv() for lp in loops]))
         scale = np.array([su, sv])
-        spacing = np.median([d for lp in loops for d in np.linalg.norm(
-            np.diff(self.node_xyz(lp.ids()), axis=0), axis=1) if d > 0] or [1e-3 * self.scale])
+        seg = np.concatenate([np.linalg.norm(np.diff(self.node_xyz(lp.ids()), axis=0), axis=1)
+                              for lp in loops])
+        spacing = float(np.median(seg[seg > 0])) if (seg > 0).any() else 1e-3 * self.scale
         size = float(fp.get("size") or spacing)
         bids, buv, segments, first = [], [], [], 0
         for lp in loops:
