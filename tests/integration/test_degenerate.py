@@ -69,11 +69,16 @@ CASES = {
     "bullet_ogive": Case(closed=True, solid=_self("bullet_ogive"), **_slow(
         "SurfaceOfRevolution nose; with refine_passes=0 255 s, 250 s of it verifying 3322 "
         "triangles, and the base plane reported at 180 deg normal error")),
-    # measured: exit 0, but the sphere tip's patches (grid route, collapsed pole row) cover
-    # 0.31 % less area than the CAD face (limit 0.1 %): not yet found why
+    # measured: exit 0, but the sphere tip's patches cover 0.31 % less area than the CAD
+    # face (limit 0.1 %), the cone's 0.016 % more: along the tangent edge between them,
+    # a circle of latitude, the curves follow the shared normals, i.e. great-circle arcs,
+    # which bow towards the pole. The surface stays within 0.0033 % radial; only the
+    # line between the two faces' patches moves. Curves along the edge's own tangents
+    # would keep it, but the rows beside them twist: on filleted punches and dies that
+    # refinement cost 2.3 to 3 times the patches, so it is not done
     "bullet_sphere": Case(closed=True, solid=_self("bullet_sphere"),
-                          xfail="sphere tip on the grid route: patch area 0.31 % short of the "
-                                "CAD face's (known, not yet explained)"),
+                          xfail="sphere tip: patch area 0.31 % short of the CAD face's, the "
+                                "tangent edge's curves being great-circle arcs (see above)"),
     "bspline_sphere": Case(closed=True, solid=_self("bspline_sphere"), **_slow(
         "B-spline sphere with two poles, still in pass 4 at 119 s")),
     "bspline_revolution": Case(closed=False, **_slow(
