@@ -252,6 +252,10 @@ def _measure_chunk(patches, reference, grid, iterations, starts, search_share=No
             if np.isfinite(top) and top > 0:
                 keep = vals[patch, k] >= search_share * top
                 patch, k = patch[keep], k[keep]
+            elif top == 0.0:
+                # zero at every grid sample: a quadratic patch on a plane, zero everywhere
+                # (searching 452 planes' patches for nothing cost pyocc_11752.stp seconds)
+                patch, k = patch[:0], k[:0]
         start_patch.append(patch)
         start_which.append(np.full(len(patch), which))
         start_k.append(k)
@@ -259,14 +263,17 @@ def _measure_chunk(patches, reference, grid, iterations, starts, search_share=No
     patch = np.concatenate(start_patch)
     which = np.concatenate(start_which)
     k = np.concatenate(start_k)
-    u, v, best = _pattern_search(patches.subset(patch), reference, which, gu[k], gv[k],
-                                 np.concatenate(start_best), 0.5 / grid, iterations)
+    if len(patch):
+        u, v, best = _pattern_search(patches.subset(patch), reference, which, gu[k], gv[k],
+                                     np.concatenate(start_best), 0.5 / grid, iterations)
+    else:             # (nothing to search: a plane's patches)
+        u = v = best = np.zeros(0)
     for w, name in enumerate(names):
         sel = np.flatnonzero(which == w)
         # the best start of each patch
         p, b = patch[sel], best[sel]
         order = np.lexsort((-b, p))
-        first = order[np.r_[True, p[order][1:] != p[order][:-1]]]
+        first = order[np.r_[True, p[order][1:] != p[order][:-1]]] if len(order) else order
         b0, k0 = grid_best[w]
         value = np.where(np.isinf(b0), np.nan, b0)        # patches not searched: the grid's
         uv = np.column_stack([gu[k0], gv[k0]])

@@ -270,3 +270,16 @@ def test_newton_step_where_the_model_is_unusable_warns_nothing():
         nu, nv = _newton_point("quad", u, v, h, f, np.ones(3, bool))
     assert np.isfinite(nu).all() and np.isfinite(nv).all()
     assert nu[1] == 0.5 and nv[1] == 0.25           # no step where the model is unusable
+
+
+def test_flat_patches_on_their_plane_are_zero_without_a_search():
+    """A plane's patches are zero at every grid sample: with a search share no pattern
+    search is started (a quadratic zero there is zero everywhere) and every maximum is 0."""
+    def flat(a, b):
+        x = np.stack([a, b, np.zeros_like(a)], axis=-1)
+        return x, np.broadcast_to([0.0, 0.0, 1.0], x.shape).copy()
+    for kind in ("quad", "tri"):
+        patches = grid_mesh(flat, (0.0, 10.0), (0.0, 5.0), 4, 3, kind)
+        errs = measure(patches, Plane([0.0, 0.0, 0.0], [0.0, 0.0, 1.0]), search_share=0.5)
+        assert len(errs.max_normal_deg) == len(patches)
+        assert np.all(errs.max_normal_deg == 0.0) and np.all(errs.max_abs_distance == 0.0)
