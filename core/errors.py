@@ -254,7 +254,6 @@ def _measure_chunk(patches, reference, grid, iterations, starts, search_share=No
                 patch, k = patch[keep], k[keep]
             elif top == 0.0:
                 # zero at every grid sample: a quadratic patch on a plane, zero everywhere
-                # (searching 452 planes' patches for nothing cost pyocc_11752.stp seconds)
                 patch, k = patch[:0], k[:0]
         start_patch.append(patch)
         start_which.append(np.full(len(patch), which))
