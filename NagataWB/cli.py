@@ -183,6 +183,10 @@ def _serve(conn, args, parent, crash_log):
     childproc.die_with_parent()
     if os.getppid() != parent:
         os._exit(1)
+    # this worker's temporary folders (gmsh's) inside the parent's, which the parent
+    # removes however the worker ends (killed with it, its own folders stayed in /tmp)
+    import tempfile
+    tempfile.tempdir = os.path.dirname(crash_log)
     from NagataWB.cadinput import cad
     cad.import_freecad()
     # a crash's Python stack goes to crash_log, not between the converter's lines on stderr
@@ -231,6 +235,12 @@ def _convert_isolated(args):
     results = [None] * len(args.inputs)
     workers = []     # [process, connection, (index, input) or None, stage, crash log]
     logs = tempfile.mkdtemp(prefix="nagata-cli-")
+    # a SIGTERM (a CI job's timeout, kill) ends the command through its clean-up below,
+    # as Ctrl-C does: the workers stopped, the temporary folders removed, exit 143
+    try:
+        previous = signal.signal(signal.SIGTERM, _terminated)
+    except ValueError:          # not the main thread: its caller's handling stays
+        previous = None
 
     def start():
         log = os.path.join(logs, "crash%d.log" % len(os.listdir(logs)))
@@ -319,8 +329,15 @@ def _convert_isolated(args):
             w[0].join(timeout=5)
             if w[0].is_alive():
                 w[0].kill()
+                w[0].join(timeout=5)
         shutil.rmtree(logs, ignore_errors=True)
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
     return results
+
+
+def _terminated(signum, frame):
+    raise SystemExit(128 + signum)
 
 
 def summary_table(summaries):

@@ -350,3 +350,32 @@ def test_catia_cone_in_a_batch_exit_is_the_worst(samples, tmp_path):
         expected = 3    # readable: never 2
         assert len(catia_lines) >= 1 and not any(n.startswith(stem) for n in names), (err, names)
     assert proc.returncode == expected, (proc.returncode, err)
+
+
+@pytest.mark.parametrize("how", ["SIGTERM", "SIGINT"])
+def test_a_terminated_conversion_leaves_no_temporary_folders(tmp_path, how):
+    """A conversion stopped while gmsh meshes (a CI timeout's SIGTERM, Ctrl-C's SIGINT to
+    the whole group) removes its temporary folders, the workers' included (they stayed in
+    /tmp when the workers were killed with the command), and ends with 143 or 130."""
+    tmp = tmp_path / "tmp"
+    tmp.mkdir()
+    env = dict(os.environ, TMPDIR=str(tmp))
+    path = os.path.join(SHARED_CAD, "gmsh_Kurbelwelle.stp")
+    with open(tmp_path / "stderr", "w") as err:
+        p = subprocess.Popen([PY, NAGATA, "convert", path, "-o", str(tmp_path / "out")],
+                             stdout=subprocess.DEVNULL, stderr=err, env=env,
+                             start_new_session=True)
+        # stopped once gmsh's folder exists (the worker's, which was left behind)
+        deadline = time.time() + 120
+        while time.time() < deadline and p.poll() is None:
+            if any(n.startswith("nagata-mesh-") for _, dirs, _ in os.walk(tmp) for n in dirs):
+                break
+            time.sleep(0.05)
+        assert p.poll() is None, "the conversion ended before gmsh ran"
+        if how == "SIGTERM":
+            p.send_signal(signal.SIGTERM)
+        else:
+            os.killpg(p.pid, signal.SIGINT)
+        p.wait(timeout=60)
+    assert p.returncode == (143 if how == "SIGTERM" else 130), (tmp_path / "stderr").read_text()
+    assert os.listdir(tmp) == [], list(os.walk(tmp))
