@@ -244,12 +244,28 @@ class FaceReference:
             rmin = np.where(k > 0, 1.0 / np.where(k > 0, k, 1.0), np.inf)
         rmin[degenerate] = np.inf
         for i in np.flatnonzero(degenerate):
-            # a pole or apex: OCC finds the limit normal from higher derivatives
-            try:
-                normal[i] = tuple(self.surface.normal(float(u[i]), float(v[i])))
-            except Exception:       # no normal at all: the point is not measured
-                normal[i] = np.nan
+            normal[i] = self._limit_normal(float(u[i]), float(v[i]))
         return {"u": u, "v": v, "x": x, "xu": xu, "xv": xv, "normal": normal * self.orientation, "rmin": rmin}
+
+    def _limit_normal(self, u, v):
+        """The normal at a degenerate foot (a pole, an apex, a collapsed side): OCC's,
+        found from higher derivatives, unless it opposes S_u x S_v a little way towards
+        the middle of the face's parameter range (the limit from inside the face), which
+        is then taken. At the collapsed cusp corners of gmsh's U_Joint_2.stp OCC's was
+        the opposite one, and patches that did not fold were measured at 180 deg."""
+        try:
+            occ = np.array(tuple(self.surface.normal(u, v)))
+        except Exception:       # OCC has none: the limit alone (or the point is not measured)
+            occ = np.full(3, np.nan)
+        u0, u1, v0, v1 = self.face.ParameterRange
+        mu, mv = 0.5 * (u0 + u1), 0.5 * (v0 + v1)
+        for step in (1e-6, 1e-4, 1e-2):
+            _, su, sv = self.nurbs.evaluate(np.array([u + step * (mu - u)]),
+                                            np.array([v + step * (mv - v)]), order=1)
+            n, degenerate = bspline.unit_normals(su, sv, self._area_scale)
+            if not degenerate[0]:
+                return occ if np.dot(occ, n[0]) > 0 else n[0]
+        return occ
 
     def _starts(self, pts, rows):
         """For each point the index of its start: into the grid feet (from_memory False)

@@ -245,6 +245,31 @@ def test_sphere_pole_foot_has_freecads_normal_and_no_radius():
     assert np.all(np.isnan(radial))
 
 
+def test_a_degenerate_foot_takes_the_normal_from_inside_the_face():
+    """At a pole the normal is the limit of S_u x S_v from inside the face, not OCC's
+    normal there, which at the collapsed cusp corners of gmsh's U_Joint_2.stp was the
+    opposite one (patches that did not fold measured at 180 deg): OCC's is turned over
+    here, and the foot's normal is still the outward one."""
+    face = Part.makeSphere(10).toNurbs().Faces[0]
+    ref = FaceReference(face)
+
+    class Reversed:
+        """The surface, its normal turned over (as OCC's at that cusp corner)."""
+        def __init__(self, surface):
+            self._surface = surface
+
+        def normal(self, u, v):
+            return -self._surface.normal(u, v)
+
+        def __getattr__(self, name):
+            return getattr(self._surface, name)
+    ref.surface = Reversed(ref.surface)
+    pts = np.array([[0.0, 0.0, 10.2], [0.0, 0.0, -9.9]])
+    _, v, _, normal, _ = ref.foot(pts)
+    assert np.allclose(np.abs(v), math.pi / 2)
+    assert np.allclose(normal, [[0, 0, 1], [0, 0, -1]], atol=1e-5)
+
+
 def test_other_surfaces_keep_the_freecad_path():
     curve = Part.BSplineCurve()
     curve.interpolate([Vector(5, 0, 0), Vector(6, 0, 3), Vector(5.5, 0, 6)])
