@@ -46,7 +46,8 @@ def _unit(v):
 
 def angle_deg(a, b):
     """Angle between vectors in degrees, accurate for tiny angles (atan2 of |a x b|, a.b);
-    0 where a vector is zero (see normal_angle_deg for the error measure's rule)."""
+    0 or 180 where a vector is zero, by the sign of that zero (see normal_angle_deg for the
+    error measure's rule)."""
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
     return np.degrees(np.arctan2(_norm(_cross(a, b)), _dot(a, b)))

@@ -13,7 +13,7 @@ from scipy.spatial import cKDTree
 
 from core.errors import measure
 from core.nagata import QUAD_EDGES, TRI_EDGES
-from core.surfaces import angle_deg
+from core.surfaces import angle_deg, normal_angle_deg
 from NagataWB.verification import bspline
 
 # free-form faces on FreeCAD's path (not B-spline/Bezier) are measured one point at a
@@ -357,7 +357,7 @@ class FaceReference:
         nf *= self.sign
         d *= self.sign
         radial = np.where(np.isfinite(rmin), d / np.where(np.isfinite(rmin), rmin, 1.0) * 100.0, np.nan)
-        normal = angle_deg(n.reshape(-1, 3), nf)
+        normal = normal_angle_deg(n.reshape(-1, 3), nf)
         return d.reshape(shape), radial.reshape(shape), normal.reshape(shape)
 
     def _deviation_numpy(self, x, n):
@@ -368,7 +368,7 @@ class FaceReference:
         d = np.einsum("ij,ij->i", pts - foot, nf)
         finite = np.isfinite(rmin)
         radial = np.where(finite, d / np.where(finite, rmin, 1.0) * 100.0, np.nan)
-        normal = angle_deg(n.reshape(-1, 3), nf)
+        normal = normal_angle_deg(n.reshape(-1, 3), nf)
         return d.reshape(shape), radial.reshape(shape), normal.reshape(shape)
 
 

@@ -270,6 +270,18 @@ def test_a_degenerate_foot_takes_the_normal_from_inside_the_face():
     assert np.allclose(normal, [[0, 0, 1], [0, 0, -1]], atol=1e-5)
 
 
+def test_a_patch_point_without_normal_is_not_measured_at_180_degrees():
+    """A patch normal that is zero (the collapsed side of a quad [P, B, C, P]) has no
+    error to judge: NaN, which the measures skip, on both paths; with a -0.0 among its
+    components atan2 made it 180 deg (gmsh's U_Joint_2.stp, faces that did not fold)."""
+    face = Part.makeSphere(10).toNurbs().Faces[0]
+    x = np.array([[[6.0, 0.0, 8.0], [0.0, 6.0, 8.0]]])
+    n = np.array([[[0.0, -0.0, 0.0], [0.0, 0.6, 0.8]]])
+    for vectorise in (True, False):
+        _, _, normal = FaceReference(face, vectorise=vectorise).deviation(x, n)
+        assert np.isnan(normal[0, 0]) and normal[0, 1] < 1e-6, (vectorise, normal)
+
+
 def test_other_surfaces_keep_the_freecad_path():
     curve = Part.BSplineCurve()
     curve.interpolate([Vector(5, 0, 0), Vector(6, 0, 3), Vector(5.5, 0, 6)])
