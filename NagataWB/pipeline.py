@@ -165,17 +165,29 @@ def convert(source, options=None, name=None):
         plan.mesh_progress = lambda k, n, p=refine_pass, lo=lo, hi=hi: _progress(
             options, "%s: meshing, %d of %d faces done (pass %d)" % (name, k, n, p + 1),
             lo + 0.4 * (hi - lo) * k / max(n, 1))
-        mesh = plan.mesh(face_plans, edge_counts)
-        lost = plan.lost_faces(mesh)
-        if lost:
-            # faces the last pass meshed that no route meshes now (gmsh hanging on the
-            # finer face, OCC's triangulation folding): back to their last plan, which
-            # meshed, rather than left out
-            _progress(options, "%s: meshing faces %s again as in pass %d" % (
-                name, ", ".join(str(face_map[fi - 1]) for fi in sorted(lost)), refine_pass), lo)
-            plan.restore_lost(lost)
-            face_plans, edge_counts = plan.mesh_plan()
+        # a refinement pass still meshing at the time limit is stopped, the last pass kept
+        # (foreseen from the last pass, gmsh_SampleCrankshaft4A.stp's third pass meshed
+        # for 75 s against 19 s for the second: over 330 s in all, on a loaded machine)
+        plan.mesh_deadline = plan.deadline if model is not None else None
+        try:
             mesh = plan.mesh(face_plans, edge_counts)
+            lost = plan.lost_faces(mesh)
+            if lost:
+                # faces the last pass meshed that no route meshes now (gmsh hanging on the
+                # finer face, OCC's triangulation folding): back to their last plan, which
+                # meshed, rather than left out
+                _progress(options, "%s: meshing faces %s again as in pass %d" % (
+                    name, ", ".join(str(face_map[fi - 1]) for fi in sorted(lost)), refine_pass), lo)
+                plan.restore_lost(lost)
+                face_plans, edge_counts = plan.mesh_plan()
+                mesh = plan.mesh(face_plans, edge_counts)
+        except PassOverTime:
+            refinement_stopped = ("time limit: pass %d was still meshing at %.0f s (--time-limit) "
+                                  "and was stopped; the faces that miss are those of pass %d"
+                                  % (refine_pass + 1, options.time_limit, refine_pass))
+            plan.keep_last_pass(kept, refinement_run)
+            timer.lap("mesh")
+            break
         timer.lap("mesh")
         _progress(options, "%s: patches (pass %d)" % (name, refine_pass + 1), lo + 0.4 * (hi - lo))
         model = plan.assemble(mesh, assemble)
@@ -240,6 +252,10 @@ def convert(source, options=None, name=None):
                            slowest_faces=_slowest(faces, face_seconds), face_seconds=face_seconds)
     _progress(options, "%s: done" % name, 1.0)
     return Result(model=model, report=rep, exit_code=0 if not failed else 1, timings=timer.timings)
+
+
+class PassOverTime(Exception):
+    """A refinement pass was still meshing at the time limit (see _Plan._poll)."""
 
 
 def _time_limit_stop(pass_number, options):
@@ -392,7 +408,8 @@ class _Plan:
         self.factors = {}        # face -> its last refinement factor
         self.orders = {}         # face -> convergence order seen in each of its refinements
         # while gmsh runs: the caller's cancel
-        self.poll = None if options.cancel is None else (lambda: _check_cancel(options, "%s: meshing" % name))
+        self.poll = self._poll
+        self.mesh_deadline = None   # perf_counter time past which a refinement pass stops meshing
         self.passes = 0
         self.measured = {}
         self.measured_key = {}
@@ -760,6 +777,13 @@ class _Plan:
                     why = "pairing (edge %d, a structured chain)" % ei
             out[fi] = why
         return out
+
+    def _poll(self):
+        """Called while gmsh runs: the caller's cancel, and the time limit of a refinement
+        pass (PassOverTime)."""
+        _check_cancel(self.options, "%s: meshing" % self.name)
+        if self.mesh_deadline is not None and time.perf_counter() > self.mesh_deadline:
+            raise PassOverTime()
 
     def lost_faces(self, mesh):
         """Faces the last pass meshed that `mesh` leaves out."""

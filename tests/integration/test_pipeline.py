@@ -293,6 +293,30 @@ def test_a_face_a_refinement_pass_cannot_mesh_keeps_the_plan_that_meshed_it(monk
     assert (model.blocks["tri"]["face"] == 1).any() or (model.blocks["quad"]["face"] == 1).any()
 
 
+def test_a_refinement_pass_still_meshing_at_the_time_limit_is_stopped(monkeypatch):
+    """The second pass's gmsh is made to run past the time limit (the mesher waits it
+    out, then asks, as it does every second while gmsh runs): that pass is stopped, the
+    first pass's model and report are what is written, and refinement_stopped says so."""
+    import time as clock
+    from NagataWB.meshing import mesher
+    real, calls = mesher.mesh_shape, []
+
+    def slow(shape, face_plans, *args, **kwargs):
+        calls.append(1)
+        if len(calls) == 2:
+            clock.sleep(12.5)
+            kwargs["poll"]()
+        return real(shape, face_plans, *args, **kwargs)
+    monkeypatch.setattr(mesher, "mesh_shape", slow)
+    result = pipeline.convert(models.sphere_indenter_quarter(),
+                              pipeline.Options(normal_deg=0.03, time_limit=12.0))
+    tot = result.report["totals"]
+    assert len(calls) == 2, "no second pass: pass 1 took too long here"
+    assert tot["refinement_stopped"].startswith("time limit: pass 2 was still meshing"), tot
+    assert tot["refine_passes"] == 0 and result.exit_code == 1
+    assert all(f["patches"] > 0 and f["measured"] for f in result.report["faces"])
+
+
 def test_bad_options_are_refused_before_any_work():
     for bad in (dict(radial_percent=0.0), dict(normal_deg=-1.0), dict(distance=float("nan")),
                 dict(elements="hex"), dict(radial_percent=None, normal_deg=None), dict(time_limit=0),
