@@ -25,8 +25,8 @@ TWO_PI = 2.0 * math.pi
 NATIVE = {"Plane", "Cylinder", "Cone", "Sphere", "Toroid"}
 FLAT_CONE_RAD = 1e-7      # a native cone this close to a 90 deg semi-angle is a plane
 GRID = 16          # samples per parameter direction for fitting and verification
-# (a surface OCC names needs no fit: its grid only checks it and gives its sense; 16 x 16
-# there cost 10 s of the 28 s recognising pyocc_11752.stp's 1 018 faces)
+# (a surface OCC names needs no fit: its grid only checks it and gives its sense; with
+# 16 x 16 there recognising pyocc_11752.stp's 1 018 faces took 11.0 s, with 6 x 6 4.0 s)
 GRID_NATIVE = 6
 EDGE_SAMPLES = 64  # points per boundary edge for extents and verification
 
