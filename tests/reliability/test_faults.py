@@ -362,9 +362,12 @@ def test_a_terminated_conversion_leaves_no_temporary_folders(tmp_path, how):
     env = dict(os.environ, TMPDIR=str(tmp))
     path = os.path.join(SHARED_CAD, "gmsh_Kurbelwelle.stp")
     with open(tmp_path / "stderr", "w") as err:
+        # (SIGINT back to its default in the child: a shell's background job, as `make
+        # test` may run in, ignores it, and Python then leaves it ignored)
         p = subprocess.Popen([PY, NAGATA, "convert", path, "-o", str(tmp_path / "out")],
                              stdout=subprocess.DEVNULL, stderr=err, env=env,
-                             start_new_session=True)
+                             start_new_session=True,
+                             preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
         # stopped once gmsh's folder exists (the worker's, which was left behind)
         deadline = time.time() + 120
         while time.time() < deadline and p.poll() is None:
