@@ -229,9 +229,9 @@ def inverted_corners(nodes, c, normals, edges):
     """(P, k) True where a patch corner folds: the edge curves leaving the corner turn
     about its normal by less than CORNER_TURN_SHARE of the angle their chords make, or
     cross over each other, or turn by pi or more (straight on, or reflex).  A sliver
-    whose curved sides bulge as much as its corner angle does this (an ear of three nodes on a curved boundary: the arc's tangent runs
-    along the chord, and the patch has no normal at that corner; a skewed grid cell
-    beside a curved edge).  nodes, c, normals: (P, k, 3) in SEED.md order; edges:
+    whose curved sides bulge as much as its corner angle does this (an ear of three
+    nodes on a curved boundary: the arc's tangent runs along the chord, and the patch
+    has no normal at that corner; a skewed grid cell beside a curved edge).  nodes, c, normals: (P, k, 3) in SEED.md order; edges:
     TRI_EDGES or QUAD_EDGES.  A collapsed side (an apex quad's) is never flagged."""
     nodes, c, normals = (np.asarray(a, dtype=float) for a in (nodes, c, normals))
     k = nodes.shape[1]

@@ -154,8 +154,12 @@ def cusp_corners(shape, max_angle_deg=CUSP_DEG):
             except Exception:   # OCC cannot order a broken wire: no corners to look at
                 continue
             # a seam is no side: the face goes on across it (occt_Ball.brep's sphere, whose
-            # hole's curve leaves a seam corner at 18 deg, its corner there 190 deg)
-            edges = [e for e in edges if sum(1 for o in edges if o.isSame(e)) == 1]
+            # hole's curve leaves a seam corner at 18 deg, its corner there 190 deg); it
+            # is the edge the wire holds twice (compared within a hash, as edge_index does)
+            by_hash = {}
+            for e in edges:
+                by_hash.setdefault(e.hashCode(), []).append(e)
+            edges = [e for e in edges if sum(1 for o in by_hash[e.hashCode()] if o.isSame(e)) == 1]
             if len(edges) < 2:
                 continue
             for a, b in zip(edges, edges[1:] + edges[:1]):

@@ -187,35 +187,36 @@ def _straighten_folds(built, edges, nodes, faces=None):
     where, group, n_groups = edges
     if not n_groups:
         return np.zeros(0, bool)
-    # the mesh edge of each (patch, edge slot) of each block; -1 for a collapsed side
-    slot_groups = []
-    for b, (kind, conn, _, _, _) in enumerate(built):
-        g = np.full((len(conn), len(TRI_EDGES if kind == "tri" else QUAD_EDGES)), -1, np.int64)
+    # the mesh edge of each (patch, edge slot) of each block; -1 for a collapsed side;
+    # the patches checked; the two edge slots at each corner
+    slot_groups, eligible, at_corner = [], [], []
+    for b, (kind, conn, _, _, owner) in enumerate(built):
+        pairs = TRI_EDGES if kind == "tri" else QUAD_EDGES
+        g = np.full((len(conn), len(pairs)), -1, np.int64)
         rows = where[:, 0] == b
         g[where[rows, 1], where[rows, 2]] = group[rows]
         slot_groups.append(g)
+        eligible.append(np.ones(len(conn), bool) if faces is None else np.isin(owner, list(faces)))
+        at_corner.append(np.array([[e for e, pair in enumerate(pairs) if v in pair]
+                                   for v in range(conn.shape[1])], np.int64))
     changed = np.zeros(n_groups, bool)
     touched = None                       # mesh edges changed by the last pass
     for step in range(STRAIGHTEN_STEPS + 1):
         marked = np.zeros(n_groups, bool)
-        for b, (kind, conn, normals, c, owner) in enumerate(built):
+        for b, (kind, conn, normals, c, _) in enumerate(built):
             if not len(conn):
                 continue
             g = slot_groups[b]
-            eligible = np.ones(len(conn), bool) if faces is None else np.isin(owner, list(faces))
-            look = np.flatnonzero(eligible if touched is None else
-                                  eligible & (touched[g] & (g >= 0)).any(axis=1))
+            look = np.flatnonzero(eligible[b] if touched is None else
+                                  eligible[b] & (touched[g] & (g >= 0)).any(axis=1))
             if not len(look):
                 continue
             pairs = TRI_EDGES if kind == "tri" else QUAD_EDGES
             x, cl, nl = nodes[conn[look]], c[look], normals[look]
             corner = inverted_corners(x, cl, nl, pairs)
-            # the two edge slots at each corner
-            at_corner = np.array([[e for e, pair in enumerate(pairs) if v in pair]
-                                  for v in range(conn.shape[1])], np.int64)
             p, v = np.nonzero(corner)
             for pick in (0, 1):
-                gg = g[look[p], at_corner[v, pick]]
+                gg = g[look[p], at_corner[b][v, pick]]
                 marked[gg[gg >= 0]] = True
             cls = TriPatches if kind == "tri" else QuadPatches
             inside = folded_inside(cls(x, cl, nl))
