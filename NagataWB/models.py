@@ -422,6 +422,23 @@ def bezier_faces(nx=2, ny=2, size=20.0, bump=0.2):
     return _checked(Part.Compound(faces), "bezier_faces")
 
 
+def thread_flank(turns=6, radius=3.0, depth=0.5, pitch=1.0, per_turn=24):
+    """One flank of a screw thread as a ruled B-spline face between two interpolated
+    helices (radii radius and radius - depth, the inner one half a pitch lower): long
+    and narrow in its parameters (turns x 2 pi r by about depth), its turns a pitch
+    apart, as thread faces come from build123d and other modellers."""
+    V, Part = _fc()
+
+    def helix(r, dz):
+        t = np.linspace(0.0, 2.0 * math.pi * turns, per_turn * turns + 1)
+        curve = Part.BSplineCurve()
+        curve.interpolate([V(r * math.cos(a), r * math.sin(a), pitch * a / (2 * math.pi) + dz) for a in t])
+        return curve.toShape()
+
+    face = Part.makeRuledSurface(helix(radius, 0.0), helix(radius - depth, -0.5 * pitch)).Faces[0]
+    return _checked(face, "thread_flank")
+
+
 def tiny_chamfer_box(size=(40.0, 30.0, 20.0), chamfer=0.02):
     """A box whose three edges at one corner are chamfered by `chamfer` (0.02 mm on a
     54 mm part, 4e-4 of its diagonal): three chamfer faces 0.02 mm wide and up to 40 mm
@@ -544,6 +561,7 @@ DEGENERATE = {
     "bspline_revolution": bspline_revolution,
     "bspline_extrusion": bspline_extrusion,
     "bezier_faces": bezier_faces,
+    "thread_flank": thread_flank,
     "tiny_chamfer_box": tiny_chamfer_box,
     "sliver_step": sliver_step,
     "loose_faces_sewable": loose_faces_sewable,

@@ -75,9 +75,6 @@ class FaceReference:
         self.orientation = -1.0 if face.Orientation == "Reversed" else 1.0
         u0, u1, v0, v1 = face.ParameterRange
         self.box = (u0, u1, v0, v1)
-        us = np.linspace(u0, u1, self.GRID)
-        vs = np.linspace(v0, v1, self.GRID)
-        self.grid_uv = np.array([(u, v) for u in us for v in vs])
         self.Vector = FreeCAD.Vector
         self.nurbs = None
         if vectorise and bspline.supports(self.surface):
@@ -85,13 +82,17 @@ class FaceReference:
                 self.nurbs = bspline.NurbsSurface.from_freecad(self.surface, box=self.box)
             except bspline.BSplineError:
                 self.nurbs = None       # not read faithfully: FreeCAD answers instead
+        self.grid_shape = self._grid_shape()
+        us = np.linspace(u0, u1, self.grid_shape[0])
+        vs = np.linspace(v0, v1, self.grid_shape[1])
+        self.grid_uv = np.array([(u, v) for u in us for v in vs])
         if self.nurbs is not None:
             grid_eval = self.nurbs.evaluate(self.grid_uv[:, 0], self.grid_uv[:, 1], 2)
             x, xu, xv = grid_eval[:3]
             self.grid_xyz = x
             self._size = max(float(np.ptp(x, axis=0).max()), 1e-300)
             # spacing of the start grid: a remembered foot farther than this is no better start
-            self._near = float(np.median(np.linalg.norm(np.diff(x.reshape(self.GRID, self.GRID, 3), axis=1), axis=2)))
+            self._near = float(np.median(np.linalg.norm(np.diff(x.reshape(*self.grid_shape, 3), axis=1), axis=2)))
             area = np.linalg.norm(np.cross(xu, xv), axis=1)
             # typical |S_u x S_v| of the face, the scale of the degenerate-normal test
             self._area_scale = float(np.median(area))
@@ -110,6 +111,40 @@ class FaceReference:
             self._memory = None
         else:
             self.grid_xyz = np.array([tuple(self.surface.value(u, v)) for u, v in self.grid_uv])
+
+    def _values(self, uv):
+        """Surface points at parameters uv (K, 2)."""
+        if self.nurbs is not None:
+            return self.nurbs.evaluate(uv[:, 0], uv[:, 1], 0)[0]
+        return np.array([tuple(self.surface.value(u, v)) for u, v in uv])
+
+    def _grid_shape(self):
+        """Points of the start grid along u and v: GRID x GRID in all, spread so that
+        their spacing on the surface is about the same both ways.  A square grid over a
+        thread's flank (b123d_M6-1x12-countersunk-screw.step: 57 by 1 in parameters, some
+        120 mm by 1 mm) puts a point's nearest start on the next turn, and Gauss-Newton
+        then finds that turn's foot, 1.7 mm off a patch that lay on the face."""
+        n = self.GRID
+        u0, u1, v0, v1 = self.box
+        # lengths of three iso-lines each way, finely sampled (a coarse grid's chords
+        # would cut across the turns of a thread)
+        k = 257
+        t = np.linspace(0.0, 1.0, k)
+        lengths = []
+        for line in (lambda a, b: (u0 + (u1 - u0) * b, v0 + (v1 - v0) * a),
+                     lambda a, b: (u0 + (u1 - u0) * a, v0 + (v1 - v0) * b)):
+            uv = np.array([line(a, b) for a in (0.25, 0.5, 0.75) for b in t])
+            try:
+                x = self._values(uv).reshape(3, k, 3)
+            except Exception:       # OCC cannot evaluate everywhere in the box: square
+                return n, n
+            lengths.append(float(np.median(np.linalg.norm(np.diff(x, axis=1), axis=2).sum(axis=1))))
+        along_u, along_v = lengths
+        if not (along_u > 0 and along_v > 0):
+            return n, n
+        nu = int(round(n * np.sqrt(along_u / along_v)))
+        nu = min(max(nu, 4), n * n // 4)
+        return nu, max(4, int(round(n * n / nu)))
 
     @property
     def vectorised(self):

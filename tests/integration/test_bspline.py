@@ -211,6 +211,28 @@ def test_face_reference_radius_per_point_is_freecads_at_the_foot(uchannel_faces)
     assert np.abs(normal - fc_n).max() <= RTOL
 
 
+@pytest.mark.parametrize("vectorise", [True, False], ids=["numpy", "freecad"])
+def test_face_reference_finds_the_foot_on_the_right_turn_of_a_thread(vectorise):
+    """A thread's flank is long and narrow, its turns a pitch apart: a square start grid
+    sent points to the next turn's foot (1.7 mm off patches lying on the face of an M6
+    screw); the grid is spread by the face's lengths on the surface instead."""
+    from NagataWB import models
+    face = models.thread_flank()
+    rng = np.random.default_rng(11)
+    u0, u1, v0, v1 = face.ParameterRange
+    u = rng.uniform(u0, u1, (30, 6))
+    v = rng.uniform(v0, v1, (30, 6))
+    offset = rng.uniform(-0.02, 0.02, u.shape)
+    x = np.array([[tuple(face.valueAt(a, b) + face.normalAt(a, b) * float(o)) for a, b, o in zip(ru, rv, ro)]
+                  for ru, rv, ro in zip(u, v, offset)])
+    ref = FaceReference(face, vectorise=vectorise)
+    assert ref.vectorised == vectorise
+    nu, nv = ref.grid_shape
+    assert nu > 10 * nv
+    d, _, _ = ref.deviation(x, np.zeros_like(x))
+    assert np.abs(d - offset).max() <= 1e-7
+
+
 def exact_distance_cases():
     sphere = Part.makeSphere(10).toNurbs().Faces[0]
     torus = Part.makeTorus(10, 2).toNurbs().Faces[0]

@@ -87,6 +87,9 @@ CASES = {
     # verified for about 50 s a pass, over 150 s in all)
     "bspline_extrusion": Case(closed=False),
     "bezier_faces": Case(closed=False),
+    # six turns of a thread's flank: measured against the next turn's foot it failed
+    # (b123d's M6 screw: 40 000 patches, 1.7 mm); now exit 0
+    "thread_flank": Case(closed=False),
     "tiny_chamfer_box": Case(closed=True, solid=_self("tiny_chamfer_box")),
     "sliver_step": Case(closed=True, solid=_self("sliver_step")),
     # sewing rebuilds the chamfered cylinder (the top moved by 1e-6 of its size)
