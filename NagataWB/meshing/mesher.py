@@ -31,11 +31,15 @@ down.  Each face goes down a chain of routes until one gives a valid mesh:
             taken only if every boundary segment survives
 
 A face no route can mesh is left out: result.failed says why (every route's reason).
+Given a `cache` (a dict kept between calls, as refinement passes do), a face whose plan
+and boundary nodes are those of its last mesh takes that mesh again instead of being
+meshed anew (FaceMeshCache).
 Gmsh runs in `/usr/bin/python3 mesh_worker.py` processes (FreeCAD's GUI has its own
 binary as sys.executable), one face after the other; a crash, an exit or a hang on a
 face (per-face time limit) costs that face its route and the worker is restarted on the
 faces left.
 """
+import hashlib
 import json
 import math
 import os
@@ -449,7 +453,7 @@ SLIVER_DEG = 2.0         # a curved face's triangles below this send it to the n
 
 def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>", algorithm=6,
                keep_dir=None, poll=None, workers=None, edge_profiles=None, topology=None,
-               progress=None, cusps=None):
+               progress=None, cusps=None, cache=None):
     """Mesh `shape` conformingly (see the module doc); returns a MeshResult.
 
     algorithm: gmsh's Mesh.Algorithm for the occ route (6 Frontal-Delaunay, the default);
@@ -460,7 +464,8 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     (arc lengths, target spacings)}: nodes of those edges graded to follow the spacing
     (else equal arc lengths); topology: topology_base(shape), if the caller has it;
     progress(faces done, faces) is called as faces are meshed, at most every 2 s; cusps:
-    cusp_corners(shape), if the caller has it."""
+    cusp_corners(shape), if the caller has it; cache: a FaceMeshCache kept between calls
+    on the same shape."""
     if int(algorithm) not in (1, 2, 5, 6, 7, 8, 9, 11):
         raise InputError("%s: gmsh has no 2D meshing algorithm %r" % (input_name, algorithm))
     t_start = time.time()
@@ -512,6 +517,16 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             routes[fi] = [r for r in routes[fi] if r != "plane-tri"]    # plane is triangles already
     attempts = {fi: [] for fi in routes}
     done = {}
+    keys, reused = {}, {}
+    if cache is not None:
+        graded_edges = set(edge_profiles or ())
+        for fi in routes:
+            keys[fi] = cache.key(build.faces[fi - 1], face_plans.get(fi, {}), index_of, edge_ids,
+                                 nodes, graded_edges, (algorithm, timeout))
+            fm = cache.restore(fi, keys[fi], build, edge_ids, index_of)
+            if fm is not None:
+                done[fi] = reused[fi] = fm
+                routes[fi] = []
     candidates = {}      # face -> (smallest angle, FaceMesh) of a route that made slivers
     folded = {}          # face -> (share folded, FaceMesh, folded, elements) of a route
     for f in topo:
@@ -635,11 +650,82 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     failed = {fi: "; ".join("%s: %s" % a for a in attempts[fi]) or "no route"
               for fi in routes if fi not in done}
     for fi, fm in done.items():
+        if fi in reused:
+            continue             # (its attempts as when it was meshed, no time now)
         fm.attempts = list(attempts[fi])
         fm.seconds = (runner.seconds if runner else {}).get(fi, build.seconds.get(fi, 0.0))
+    if cache is not None:
+        cache.keep(done, keys, build)
     result = build.result(done, failed, edge_ids, counts, topo)
     result.seconds = time.time() - t_start
     return result
+
+
+class FaceMeshCache:
+    """The last mesh of each face, kept between mesh_shape calls on one shape: a face
+    whose plan, boundary nodes (by their coordinates), graded edges and mesher settings
+    are unchanged is not meshed again (a refinement pass changes a few faces; every face
+    was meshed again in every pass: 158 of occt_Ball.brep's 193 s).  Meshes are kept in
+    the face's own numbering of its nodes, with their coordinates, and put back on the
+    nodes of the new call."""
+
+    def __init__(self):
+        self.meshes = {}         # face -> (key, dict of arrays and fields)
+        self.reused = 0          # faces taken again, over all calls
+
+    @staticmethod
+    def key(face, plan, index_of, edge_ids, nodes, graded, settings):
+        h = hashlib.sha1()
+        h.update(json.dumps(plan, sort_keys=True, default=lambda a: np.asarray(a).tolist()).encode())
+        h.update(repr(settings).encode())
+        for e in face.Edges:
+            ei = index_of(e)
+            h.update(b"%d:%d;" % (ei, ei in graded))
+            h.update(np.ascontiguousarray(nodes[edge_ids[ei]], dtype=float).tobytes())
+        return h.hexdigest()
+
+    def keep(self, done, keys, build):
+        """Remember this call's meshes (before MeshResult renumbers their nodes)."""
+        allp = build.node_xyz(slice(None))
+        # (a face this call could not mesh keeps its last mesh: the pipeline meshes it
+        # again with its last plan, pipeline._Plan.restore_lost)
+        for fi, fm in done.items():
+            if fi not in keys:
+                continue
+            ids = np.asarray(fm.node_ids, np.int64)
+            order = np.argsort(ids)
+
+            def local(a):
+                a = np.asarray(a, np.int64)
+                return order[np.searchsorted(ids[order], a)]
+            self.meshes[fi] = (keys[fi], {
+                "xyz": allp[ids].copy(), "node_uv": np.array(fm.node_uv, float),
+                "tri": local(fm.tri), "quad": local(fm.quad), "pole_nodes": local(fm.pole_nodes),
+                "tri_uv": np.array(fm.tri_uv, float), "quad_uv": np.array(fm.quad_uv, float),
+                "fields": {k: getattr(fm, k) for k in ("structured", "quads", "pieces", "uv_error",
+                                                       "flipped", "route")},
+                "attempts": list(fm.attempts)})
+
+    def restore(self, fi, key, build, edge_ids, index_of):
+        """The face's last mesh on this call's nodes, if its key is the same, else None."""
+        from scipy.spatial import cKDTree
+        entry = self.meshes.get(fi)
+        if entry is None or entry[0] != key:
+            return None
+        m = entry[1]
+        boundary_ids = np.unique(np.concatenate(
+            [np.asarray(edge_ids[index_of(e)], np.int64) for e in build.faces[fi - 1].Edges]))
+        d, k = cKDTree(build.node_xyz(boundary_ids)).query(m["xyz"])
+        on_boundary = d <= 1e-12 * build.scale        # the same nodes: the same coordinates
+        ids = np.empty(len(m["xyz"]), np.int64)
+        ids[on_boundary] = boundary_ids[k[on_boundary]]
+        ids[~on_boundary] = build._new_nodes(m["xyz"][~on_boundary])
+        fm = FaceMesh(index=fi, tri=ids[m["tri"]], quad=ids[m["quad"]], node_ids=ids,
+                      node_uv=m["node_uv"].copy(), tri_uv=m["tri_uv"].copy(), quad_uv=m["quad_uv"].copy(),
+                      pole_nodes=ids[m["pole_nodes"]], attempts=list(m["attempts"]), seconds=0.0,
+                      **m["fields"])
+        self.reused += 1
+        return fm
 
 
 class FoldedMesh(MeshError):
@@ -652,19 +738,22 @@ class FoldedMesh(MeshError):
 
 
 # when no route gives a mesh without folded elements, the one with the fewest is taken if
-# they are at most this share of its elements (a face left out is worse than one that
+# they are at most this share of its elements (see _keep_folded) (a face left out is worse than one that
 # misses where a few elements fold: 1 to 9 of thousands on cylinders of
 # gmsh's SampleCrankshaft4A.stp whose p-curves do not meet)
 FOLD_CANDIDATE_SHARE = 0.02
 
 
 def _keep_folded(candidates, fi, exc, route):
-    """Remember a refused folded mesh of face fi (from route) if it folds less than the
-    one kept."""
+    """Remember a refused folded mesh of face fi (from route) if it has fewer folded
+    elements than the one kept (each is a place where the surface turns over), or as
+    many in fewer elements.  (By share alone occt_bottle.brep's thread took the plane
+    route's 77 596 triangles, 9 folded, over OCC's 8 516, 2 folded.)"""
     if isinstance(exc, FoldedMesh):
         exc.mesh.route = route
         share = exc.against / max(exc.elements, 1)
-        if fi not in candidates or share < candidates[fi][0]:
+        if share <= FOLD_CANDIDATE_SHARE and (fi not in candidates
+                                              or (exc.against, exc.elements) < candidates[fi][2:]):
             candidates[fi] = (share, exc.mesh, exc.against, exc.elements)
 
 

@@ -822,3 +822,39 @@ def test_a_free_face_grows_from_a_fine_boundary_when_asked():
         check_mesh(cyl, r)
         sizes[grow] = len(r.faces[side].tri)
     assert sizes[1.0] < 0.4 * sizes[None], sizes
+
+
+def test_a_face_whose_plan_and_boundary_are_unchanged_keeps_its_mesh():
+    """FaceMeshCache between two calls (refinement passes): faces whose plan and boundary
+    nodes are the same take their last mesh again, on the new call's nodes; a face given
+    a finer size is meshed anew, and so is the neighbour whose shared edge got more nodes."""
+    shape = models.plate_with_holes()
+    plans = {i: {"structured": False, "quads": True, "size": 6.0} for i in range(1, len(shape.Faces) + 1)}
+    req = counts_by_length(shape, 6.0)
+    cache = mesher.FaceMeshCache()
+    first = mesher.mesh_shape(shape, plans, req, input_name="plate", cache=cache)
+    assert cache.reused == 0
+    again = mesher.mesh_shape(shape, plans, req, input_name="plate", cache=cache)
+    assert cache.reused == len(shape.Faces)
+    check_mesh(shape, again)
+    for fi, fm in first.faces.items():
+        fm2 = again.faces[fi]
+        assert fm2.route == fm.route and fm2.attempts == fm.attempts and fm2.seconds == 0.0
+        assert np.array_equal(again.nodes[fm2.tri], first.nodes[fm.tri])
+        assert np.array_equal(again.nodes[fm2.quad], first.nodes[fm.quad])
+        assert np.array_equal(fm2.node_uv, fm.node_uv)
+    # the top face finer, and one of its edges with more nodes: it and the side face on
+    # that edge are meshed again, the others are not
+    top = max(range(1, len(shape.Faces) + 1), key=lambda i: shape.Faces[i - 1].Area)
+    edge = next(i for i, e in enumerate(shape.Edges, start=1)
+                if e.isSame(shape.Faces[top - 1].OuterWire.Edges[0]))
+    plans[top] = dict(plans[top], size=3.0)
+    req[edge] *= 2
+    sides = {fi for fi, f in enumerate(shape.Faces, start=1)
+             if fi != top and any(e.isSame(shape.Edges[edge - 1]) for e in f.Edges)}
+    before = cache.reused
+    finer = mesher.mesh_shape(shape, plans, req, input_name="plate", cache=cache)
+    check_mesh(shape, finer)
+    assert cache.reused - before == len(shape.Faces) - 1 - len(sides)
+    assert len(finer.faces[top].tri) + len(finer.faces[top].quad) > \
+        len(first.faces[top].tri) + len(first.faces[top].quad)
