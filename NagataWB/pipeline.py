@@ -8,6 +8,7 @@
 
 source: a path (STEP/IGES/BREP), a Part.Shape, or a list of Part.Face.
 """
+import copy
 import dataclasses
 import math
 import os
@@ -210,16 +211,14 @@ def convert(source, options=None, name=None):
         plan.refine(failing)
     # patches of faces measured folded that fold because of their curves get straighter
     # ones, measured again
-    folded = {fi for fi, m in plan.measured.items() if (m.get("max_normal_deg") or 0.0) > FOLD_DEG}
-    plan.straightened_edges, changed = (assemble.straighten_folds(model, folded) if folded
-                                        else (0, {}))
-    if plan.straightened_edges:
-        plan.remeasure(model, verify, changed)
+    plan.split_quads = plan.split_inverted_quads(model, plan.folded(), assemble, verify)
+    folded = plan.folded()
+    plan.straightened_edges = plan.straighten(model, folded, assemble, verify) if folded else 0
     gap, boundary, nonmanifold = verify.edge_gaps(model)
     bad_orient, worst_orient = verify.orientation_errors(model)
     timer.lap("verify")
 
-    faces = plan.face_records(face_map, prep)
+    faces = plan.face_records(face_map, prep, refinement_stopped)
     quality = _element_quality(model)
     for f, fi in zip(faces, plan.record_faces):
         f.update(quality.get(fi, {"quads": 0, "triangles": 0}))
@@ -243,6 +242,10 @@ def convert(source, options=None, name=None):
               "averaged_edges": plan.averaged_edges,
               # mesh edges whose curves were straightened where patches still folded
               "straightened_edges": plan.straightened_edges,
+              # free-mesh quads of folded faces cut into two triangles at an inverted corner
+              "split_quads": plan.split_quads,
+              # face meshes of a pass taken again in a later one (plan and boundary unchanged)
+              "reused_meshes": plan.mesh_cache.reused,
               "refine_passes": plan.passes, "preparation": prep,
               "refinement_stopped": refinement_stopped,
               "status": "ok" if not failed else "failed"}
@@ -387,6 +390,9 @@ class _Plan:
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
         self.averaged_edges = 0  # shared mesh edges given their faces' mean curve (last pass)
         self.straightened_edges = 0  # mesh edges whose curves were straightened where patches folded
+        self.split_quads = 0     # quads cut into two triangles at an inverted corner
+        from NagataWB.meshing.mesher import FaceMeshCache
+        self.mesh_cache = FaceMeshCache()   # faces unchanged since the last pass keep their mesh
         # free-form faces: meshed freely (triangles) at the sizes their curvature asks for,
         # a size map refined where the patches miss (sizing.freeform_size_map)
         # free-form faces swept along a straight line: grids graded along the profile
@@ -814,7 +820,7 @@ class _Plan:
                                  timeout=self.options.mesh_timeout, input_name=self.name,
                                  poll=self.poll, edge_profiles=self.edge_profiles,
                                  topology=self.topology, progress=self.mesh_progress,
-                                 cusps=self.cusp_corners)
+                                 cusps=self.cusp_corners, cache=self.mesh_cache)
         self.used_counts = dict(mesh.edge_counts)
         self.meshed_before, self.meshed = self.meshed, set(mesh.faces)
         # (the mesher numbers faces as the prepared shape does; the report row says which)
@@ -1037,6 +1043,64 @@ class _Plan:
             self.measured[fi] = maxima
             self.measured_key[fi] = _face_patch_key(model, fi)
 
+    def folded(self):
+        """Faces measured with a fold (a normal error past FOLD_DEG)."""
+        return {fi for fi, m in self.measured.items() if (m.get("max_normal_deg") or 0.0) > FOLD_DEG}
+
+    def split_inverted_quads(self, model, folded, assemble, verify):
+        """The folded faces' quads with an inverted corner become two triangles (see
+        assemble.split_inverted_quads), and those faces are measured again; returns how
+        many quads were split."""
+        split = 0
+        for fi in sorted(folded):
+            if fi in self.unverified:
+                continue
+            n = assemble.split_inverted_quads(model, {fi})
+            if not n:
+                continue
+            split += n
+            per_kind, self.measured[fi] = verify.measure_face(model, fi, self._reference(fi, self.infos[fi - 1], verify),
+                                                              freeform=self.infos[fi - 1].surface is None)
+            self.patch_measures[fi] = per_kind
+            self.measured_key[fi] = _face_patch_key(model, fi)
+            self.patch_counts[fi] = sum(int((model.blocks[k]["face"] == fi).sum()) for k in model.KINDS)
+        return split
+
+    def straighten(self, model, folded, assemble, verify):
+        """Straighten the curves of the folded faces' patches that fold (in place), and
+        measure the changed patches again; returns how many mesh edges changed.  The
+        curves changed are those of the neighbours too: a neighbour that met the
+        tolerance and no longer does keeps its curves, the folded face's edges with it,
+        unless a folded face beside it no longer folds (gmsh_model1.igs: a cusp's fold on
+        a cylinder, not undone, cost three 45-degree cylinders beside it 0.01 -> 2.8 deg;
+        an OCC-triangulated disc's ear unfolded costs the cone beside it 1.2 deg, and a
+        patch turned over is the worse miss)."""
+        keep = set()
+        for _ in range(4):
+            saved_c = {k: b["c"].copy() for k, b in model.blocks.items()}
+            n, changed = assemble.straighten_folds(model, folded, keep)
+            if not n:
+                return 0
+            touched = {int(fi) for k, m in changed.items() for fi in np.unique(model.blocks[k]["face"][m])}
+            saved = {fi: (self.measured.get(fi), self.measured_key.get(fi),
+                          copy.deepcopy(self.patch_measures.get(fi))) for fi in touched}
+            passed = {fi for fi in touched if fi not in folded and self.measured.get(fi)
+                      and _worst_ratio(self.measured[fi], self.options) <= 1.0}
+            self.remeasure(model, verify, changed)
+            unfolded = {fi for fi in folded if (self.measured.get(fi, {}).get("max_normal_deg") or 0.0) <= FOLD_DEG}
+            harmed = {fi for fi in passed if _worst_ratio(self.measured[fi], self.options) > 1.0
+                      and not any(set(self.face_edges[fi]) & set(self.face_edges[f]) for f in unfolded)}
+            if not harmed:
+                return n
+            for k, b in model.blocks.items():
+                b["c"] = saved_c[k]
+            for fi, (measured, key, per_kind) in saved.items():
+                self.measured[fi], self.measured_key[fi] = measured, key
+                if per_kind is not None:
+                    self.patch_measures[fi] = per_kind
+            keep |= harmed
+        return 0
+
     def keep_last_pass(self, kept, refinement_run):
         """A planned pass is not run: back to the last run pass's estimates, count
         sources and refinement (the report describes the patches written)."""
@@ -1147,7 +1211,23 @@ class _Plan:
         return ((opt.normal_deg is not None and slope_deg >= BOUNDARY_GAP_SHARE * opt.normal_deg)
                 or (opt.distance is not None and offset >= BOUNDARY_GAP_SHARE * opt.distance))
 
-    def face_records(self, face_map, prep):
+    def _miss_reason(self, fi, attempts, refinement_stopped):
+        """Why a meshed and measured face still misses the tolerance, in a sentence."""
+        ratios = ", ".join("%.3g" % r for r in self.history.get(fi, [])[-3:])
+        taken = [a[1] for a in attempts if a and a[0] == "taken"]
+        if taken:
+            why = "no route meshed it without folds (%s)" % taken[-1]
+        elif fi in self.frozen:
+            why = ("refining it stopped lowering its error (worst measured/admissible ratio "
+                   "of its last passes: %s)" % ratios)
+        elif refinement_stopped:
+            why = "refinement stopped before it met the tolerance (%s)" % refinement_stopped
+        else:
+            why = "still over the tolerance after the last refinement pass (%d, --refine-passes)" \
+                % self.options.refine_passes
+        return why
+
+    def face_records(self, face_map, prep, refinement_stopped=None):
         records = []
         flipped_faces = set(prep.get("flipped_faces", ())) if isinstance(prep, dict) else set()
         for fi, info in enumerate(self.infos, start=1):
@@ -1183,6 +1263,13 @@ class _Plan:
                     records[-1]["reason"] = (
                         "its CAD edges lie up to %.3g off its surface (a gap in the file): the "
                         "patches follow the edges, so the errors beside them are the file's" % offset)
+                else:
+                    records[-1]["reason"] = self._miss_reason(fi, attempts, refinement_stopped)
+                    distance = meas.get("max_distance") or 0.0
+                    if distance > 0 and offset >= 0.1 * distance:
+                        records[-1]["reason"] += (
+                            "; its CAD edges lie up to %.3g off its surface (a gap in the file), "
+                            "%.0f %% of its distance error" % (offset, 100.0 * offset / distance))
         order = sorted(range(len(records)), key=lambda k: records[k]["index"])
         self.record_faces = [k + 1 for k in order]     # the shape's face of each record
         return [records[k] for k in order]

@@ -174,14 +174,15 @@ def _scatter(built, where, values):
 STRAIGHTEN_STEPS = 6
 
 
-def _straighten_folds(built, edges, nodes, faces=None):
+def _straighten_folds(built, edges, nodes, faces=None, fixed=None):
     """Patches that fold because of their curves (core.nagata: a corner whose edge curves
     cross over each other, inverted_corners; or a normal against the corners' inside the
     patch, folded_inside) get the c of those edges (every edge of a patch folded inside)
     halved, on every patch sharing them (so the surface stays watertight), until none
     folds, and 0 (straight edges) after STRAIGHTEN_STEPS halvings.  Each pass checks
     only the patches touching what the last one changed; faces: the faces whose patches
-    are checked (None: all; the edges changed are changed on their neighbours too).
+    are checked (None: all; the edges changed are changed on their neighbours too);
+    fixed: a mask over the groups of edges that keep their curves.
     Returns the mesh edges changed (a mask over the groups of edges)."""
     from core.nagata import QuadPatches, TriPatches, folded_inside, inverted_corners
     where, group, n_groups = edges
@@ -222,6 +223,8 @@ def _straighten_folds(built, edges, nodes, faces=None):
             inside = folded_inside(cls(x, cl, nl))
             gg = g[look[inside]].ravel()
             marked[gg[gg >= 0]] = True
+        if fixed is not None:
+            marked &= ~fixed
         rows = np.flatnonzero(marked[group])
         values = _gather(built, where[rows])
         # (straight edges are left out: nothing to halve)
@@ -237,20 +240,81 @@ def _straighten_folds(built, edges, nodes, faces=None):
     return changed
 
 
-def straighten_folds(model, faces=None):
+def split_inverted_quads(model, faces):
+    """Quads of `faces` with an inverted corner (core.nagata.inverted_corners: a free
+    mesh's quad with two sides along one smooth curved CAD edge, whose curves run
+    straight on through the node between them) become two triangles, cut along the
+    diagonal from that corner, in place.  The sides keep their curves, so the
+    neighbours' patches do not change; the diagonal takes the normal-based curve.
+    Returns how many quads were split.  (Straightening those sides instead changed the
+    cylinders beside a plane of gmsh_model1.igs, and put them out of tolerance.)"""
+    from core.nagata import inverted_corners
+    q = model.blocks["quad"]
+    rows = np.flatnonzero(np.isin(q["face"], list(faces)))
+    if not len(rows):
+        return 0
+    conn, c, normals = q["conn"][rows], q["c"][rows], q["normals"][rows]
+    # a collapsed quad [P, B, C, P] is an apex's or a cusp's: left as it is
+    open_ = (conn[:, 0] != conn[:, 3]) & (conn[:, 0] != conn[:, 1]) & \
+        (conn[:, 1] != conn[:, 2]) & (conn[:, 2] != conn[:, 3])
+    corner = inverted_corners(model.nodes[conn], c, normals, QUAD_EDGES) & open_[:, None]
+    bad = corner.any(axis=1)
+    if not bad.any():
+        return 0
+    k = np.argmax(corner[bad], axis=1)
+    conn, c, normals, rows = conn[bad], c[bad], normals[bad], rows[bad]
+    slot = np.zeros((4, 4), np.int64)          # the quad's c slot of each side
+    for e, (i, j) in enumerate(QUAD_EDGES):
+        slot[i, j] = slot[j, i] = e
+    r = np.arange(len(k))
+    tri_conn, tri_c, tri_n = [], [], []
+    for offsets in ((0, 1, 2), (0, 2, 3)):
+        v = (k[:, None] + np.array(offsets)[None]) % 4          # (S, 3) quad corners
+        tc = np.empty((len(k), 3, 3))
+        for e, (i, j) in enumerate(TRI_EDGES):
+            a, b = v[:, i], v[:, j]
+            diagonal = (a - b) % 2 == 0
+            tc[:, e] = c[r, slot[a, b]]
+            if diagonal.any():
+                d = np.flatnonzero(diagonal)
+                x = model.nodes[conn[d[:, None], np.stack([a[d], b[d]], axis=1)]]
+                tc[d, e] = normal_edge_c(x[:, 0], x[:, 1], normals[d, a[d]], normals[d, b[d]])
+        tri_conn.append(conn[r[:, None], v])
+        tri_n.append(normals[r[:, None], v])
+        tri_c.append(tc)
+    face = q["face"][rows]
+    keep = np.ones(len(q["conn"]), bool)
+    keep[rows] = False
+    for key in ("conn", "normals", "c", "face"):
+        q[key] = q[key][keep]
+    model.add_patches("tri", np.concatenate(tri_conn), np.concatenate(tri_n), np.concatenate(tri_c),
+                      np.concatenate([face, face]))
+    return int(len(rows))
+
+
+def straighten_folds(model, faces=None, keep=()):
     """_straighten_folds on a built model, in place (its c arrays); returns how many mesh
     edges were changed and {kind: bool mask over the block's patches} of the patches
     whose curves changed; faces: the faces whose patches are checked (those measured
     folded: the checks alone also flag sound corners, where a grid's boundary runs
-    straight on).  A last resort, run on the model that is written: while passes
-    remain, a face that folds is meshed again (another route, finer), which keeps its
-    neighbours' curves; straightening changes theirs too (a coarse quarter disc's fold
-    fixed this way cost the sphere beside it 1.4 -> 11 deg)."""
+    straight on); keep: faces whose patches keep their curves (neighbours that
+    straightening put out of tolerance, see pipeline._Plan.straighten).  A last resort,
+    run on the model that is written: while passes remain, a face that folds is meshed
+    again (another route, finer), which keeps its neighbours' curves; straightening
+    changes theirs too (a coarse quarter disc's fold fixed this way cost the sphere
+    beside it 1.4 -> 11 deg)."""
     built = [(kind, b["conn"], b["normals"], b["c"], b["face"]) for kind, b in model.blocks.items()
              if len(b["conn"])]
     edges = _mesh_edges(built, len(model.nodes))
-    changed = _straighten_folds(built, edges, model.nodes, faces)
-    where, group, _ = edges
+    where, group, n_groups = edges
+    fixed = None
+    if keep:
+        fixed = np.zeros(n_groups, bool)
+        for b, (_, _, _, _, owner) in enumerate(built):
+            rows = where[:, 0] == b
+            mine = np.isin(owner[where[rows, 1]], list(keep))
+            fixed[group[rows][mine]] = True
+    changed = _straighten_folds(built, edges, model.nodes, faces, fixed)
     patches = {kind: np.zeros(len(conn), bool) for kind, conn, _, _, _ in built}
     rows = np.flatnonzero(changed[group]) if len(changed) else np.zeros(0, np.int64)
     for b, (kind, _, _, _, _) in enumerate(built):

@@ -137,7 +137,9 @@ def _check(name, case, elements="auto"):
         f = records[i]
         missed = any(f["measured"].get("max_" + k) is not None and f["measured"]["max_" + k] > t
                      for k, t in tolerance.items() if t is not None)
-        assert f.get("reason") or missed, ("face %d failed without a reason" % i, f)
+        # every failed face says why; one that meets the tolerance was not meshed or measured
+        assert f.get("reason"), ("face %d failed without a reason" % i, f)
+        assert missed or f["reason"].startswith(("not meshed", "not verified")), (i, f)
 
     model = modelcheck.native_model(result)
 

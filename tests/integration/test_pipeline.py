@@ -313,7 +313,10 @@ def test_a_refinement_pass_still_meshing_at_the_time_limit_is_stopped(monkeypatc
     tot = result.report["totals"]
     assert len(calls) == 2, "no second pass: pass 1 took too long here"
     assert tot["refinement_stopped"].startswith("time limit: pass 2 was still meshing"), tot
-    assert tot["refine_passes"] == 0 and result.exit_code == 1
+    # (pass 1's misses here are folded quads on the planes, which the quads' split after
+    # the last pass undoes: the exit code is the written faces')
+    assert tot["refine_passes"] == 0
+    assert result.exit_code == (1 if tot["failed_faces"] else 0)
     assert all(f["patches"] > 0 and f["measured"] for f in result.report["faces"])
 
 

@@ -143,7 +143,9 @@ def test_shared_file_converts_and_checks(name, tmp_path):
         f = faces[i]
         missed = any((f["measured"].get("max_" + k) or 0.0) > t
                      for k, t in tolerance.items() if t is not None)
-        assert f.get("reason") or missed, ("face %d failed without a reason" % i, f)
+        # every failed face says why; one that meets the tolerance was not meshed or measured
+        assert f.get("reason"), ("face %d failed without a reason" % i, f)
+        assert missed or f["reason"].startswith(("not meshed", "not verified")), (i, f)
 
     skip_area = PCURVE_AREA.get(name, set())
     meshed = [i for i, f in faces.items()

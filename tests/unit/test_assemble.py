@@ -94,3 +94,66 @@ def test_a_sliver_cell_folded_inside_by_its_curved_side_is_straightened():
     assert _straighten_folds(built, _mesh_edges(built, len(nodes)), nodes).sum() == 1
     assert not folded_inside(QuadPatches(nodes[conn], c, up))[0]
     assert 0 < np.linalg.norm(c[0, 0]) < 0.4
+
+
+def test_a_quad_with_two_sides_on_one_arc_is_cut_at_its_flat_corner():
+    """A free quad with two sides along one circular CAD edge (gmsh_model1.igs's plane
+    22): their curves follow the arc, so they run straight on through the node between
+    them, and the patch has no normal there (180 deg measured).  It becomes two
+    triangles cut from that corner; the sides keep their curves (the neighbour's), the
+    diagonal is straight on a plane; quads of other faces are left alone."""
+    from core.model import ContactModel
+    from core.nagata import QUAD_EDGES, inverted_corners, tangent_edge_c
+    from NagataWB.patches.assemble import split_inverted_quads
+    R = 100.0
+    arc = [np.radians(a) for a in (10.0, 20.0, 30.0)]
+    a, b, cc = (R * np.array([np.cos(t), np.sin(t), 0.0]) for t in arc)
+    d = 0.6 * b
+    nodes = np.array([a, b, cc, d, a + [0, 0, 10], b + [0, 0, 10], cc + [0, 0, 10], d + [0, 0, 10]])
+    model = ContactModel(nodes)
+    up = np.tile([0.0, 0.0, 1.0], (2, 4, 1))
+    c = np.zeros((2, 4, 3))
+    for e, (i, j) in enumerate(QUAD_EDGES[:2]):        # sides A-B and B-C on the arc
+        # (the curve of a sharp CAD edge: from the edge's tangents, as assembly builds it)
+        c[:, e] = tangent_edge_c(nodes[i], nodes[j], [-nodes[i][1], nodes[i][0], 0.0],
+                                 [-nodes[j][1], nodes[j][0], 0.0])
+    model.add_patches("quad", [[0, 1, 2, 3], [4, 5, 6, 7]], up, c, [1, 2])
+    assert inverted_corners(nodes[[[0, 1, 2, 3]]], c[:1], up[:1], QUAD_EDGES)[0, 1]
+    assert split_inverted_quads(model, {1}) == 1
+    q, t = model.blocks["quad"], model.blocks["tri"]
+    assert q["face"].tolist() == [2] and np.array_equal(q["c"][0], c[1])
+    assert t["face"].tolist() == [1, 1]
+    assert sorted(map(sorted, t["conn"].tolist())) == [[0, 1, 3], [1, 2, 3]]
+    assert not inverted_corners(nodes[t["conn"]], t["c"], t["normals"], TRI_EDGES).any()
+    for p, conn in enumerate(t["conn"]):
+        for e, (i, j) in enumerate(TRI_EDGES):
+            pair = {int(conn[i]), int(conn[j])}
+            want = c[0, 0] if pair == {0, 1} else c[0, 1] if pair == {1, 2} else np.zeros(3)
+            assert np.allclose(t["c"][p, e], want)
+    # the two triangles cover the quad (counter-clockwise about the normal, as it was)
+    x = nodes[t["conn"]]
+    assert (np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])[:, 2] > 0).all()
+    # face 2's quad, the same, was left alone until asked for; then nothing is left to cut
+    assert split_inverted_quads(model, {1, 2}) == 1 and split_inverted_quads(model, {1, 2}) == 0
+
+
+def test_straightening_leaves_the_curves_of_faces_it_must_keep():
+    """The ear of test_a_folding_ear_corner_gets_straighter_curves_on_both_sides, its
+    side A-B shared with face 2: kept (pipeline._Plan.straighten keeps a neighbour that
+    straightening put out of tolerance), only the ear's own side C-B is straightened."""
+    from core.model import ContactModel
+    from NagataWB.patches.assemble import straighten_folds
+    nodes = np.array([[0.0, 0.0, 0.0], [1.0, 0.05, 0.0], [2.0, 0.0, 0.0], [0.5, 1.0, 0.0]])
+    up = np.tile([0.0, 0.0, 1.0], (2, 3, 1))
+    c = np.zeros((2, 3, 3))
+    c[0, 2] = c[1, 0] = [0.0, 0.1, 0.0]
+    c[0, 1] = [0.0, -0.1, 0.0]
+    for keep, changed in (((), 2), ({2}, 1)):
+        model = ContactModel(nodes)
+        model.add_patches("tri", [[0, 2, 1], [0, 1, 3]], up, c, [1, 2])
+        n, patches = straighten_folds(model, {1}, keep)
+        assert n == changed
+        cc = model.blocks["tri"]["c"]
+        assert np.array_equal(cc[0, 2], cc[1, 0])
+        assert np.array_equal(cc[1, 0], c[1, 0]) == bool(keep)
+        assert patches["tri"].tolist() == [True, not keep]
