@@ -244,6 +244,9 @@ def convert(source, options=None, name=None):
               "straightened_edges": plan.straightened_edges,
               # free-mesh quads of folded faces cut into two triangles at an inverted corner
               "split_quads": plan.split_quads,
+              # node normals OCC gave against those of every element around them, replaced
+              # by the normal just inside an element
+              "turned_normals": plan.turned_normals,
               # face meshes of a pass taken again in a later one (plan and boundary unchanged)
               "reused_meshes": plan.mesh_cache.reused,
               "refine_passes": plan.passes, "preparation": prep,
@@ -391,6 +394,7 @@ class _Plan:
         self.averaged_edges = 0  # shared mesh edges given their faces' mean curve (last pass)
         self.straightened_edges = 0  # mesh edges whose curves were straightened where patches folded
         self.split_quads = 0     # quads cut into two triangles at an inverted corner
+        self.turned_normals = 0  # node normals OCC gave against all their neighbours' (last pass)
         from NagataWB.meshing.mesher import FaceMeshCache
         self.mesh_cache = FaceMeshCache()   # faces unchanged since the last pass keep their mesh
         # free-form faces: meshed freely (triangles) at the sizes their curvature asks for,
@@ -839,6 +843,7 @@ class _Plan:
     # ------------------------------------------------------------ patches
     def assemble(self, mesh, assemble):
         nodes = self._nodes_on_faces(mesh)
+        self.turned_normals = 0
         extra_nodes = []
         asm_faces = []
         for fi, info in enumerate(self.infos, start=1):
@@ -879,6 +884,9 @@ class _Plan:
         asm = assemble.Assembly(nodes, self.size)
         for fi, info, face, ids, uv, tri, quad in asm_faces:
             normals = assemble.face_node_normals(face, info, nodes[ids], uv)
+            if info.surface is None:
+                # (recognised surfaces give their own normals, defined everywhere they are)
+                self.turned_normals += assemble.turned_node_normals(face, ids, uv, normals, (tri, quad))
             asm.add_face(fi, ids, normals, tri, quad, info.surface)
             if fi in self.cusps and len(quad):
                 # the side across a collapsed cusp element is straight: its c would be the

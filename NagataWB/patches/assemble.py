@@ -79,6 +79,48 @@ def _normal_near(face, u, v):
     raise ValueError("no normal at or near (%g, %g) of the face" % (u, v))
 
 
+def turned_node_normals(face, ids, uv, normals, elements):
+    """Node normals of a face that oppose those of every element around them, replaced by
+    the normal a little way inside one of those elements (in place); returns how many.
+    OCC's normal at a degenerate point (a collapsed corner, a pole) can be the opposite
+    one (gmsh_U_Joint_2.stp's cusp corners: see verify.FaceReference._limit_normal); a
+    node normal against all its neighbours' turns its patches over there.  ids (n,) the
+    face's node ids, uv (n, 2) and normals (n, 3) in that order; elements: its tri and
+    quad connectivity (node ids)."""
+    ids = np.asarray(ids, np.int64)
+    order = np.argsort(ids)
+    votes, against = np.zeros(len(ids)), np.zeros(len(ids))
+    used = []
+    for conn in elements:
+        conn = np.asarray(conn, np.int64)
+        if not len(conn):
+            continue
+        rows = order[np.searchsorted(ids[order], conn)]
+        n = normals[rows]
+        others = n.sum(axis=1, keepdims=True) - n
+        opposed = np.einsum("ekd,ekd->ek", n, others) < 0
+        np.add.at(votes, rows.ravel(), 1.0)
+        np.add.at(against, rows.ravel(), opposed.ravel().astype(float))
+        used.append(rows)
+    turned = np.flatnonzero((votes > 0) & (against == votes))
+    fixed = 0
+    for k in turned.tolist():
+        rows = next(r for r in used if (r == k).any())
+        element = rows[np.argmax((rows == k).any(axis=1))]
+        inside = uv[element].mean(axis=0)
+        for step in (1e-6, 1e-4, 1e-2):
+            try:
+                n = face.normalAt(*(uv[k] + step * (inside - uv[k])))
+            except Exception:
+                continue
+            n = np.array((n.x, n.y, n.z))
+            if np.dot(n, normals[k]) < 0:
+                normals[k] = n / max(np.linalg.norm(n), 1e-300)
+                fixed += 1
+            break
+    return fixed
+
+
 def _apex_fix(surface, nodes, conn, normals, size):
     """Corner normals at a cone apex, where the cone has none.
 

@@ -389,3 +389,25 @@ def test_extrusion_of_a_bspline_curve_takes_the_numpy_path():
     # without the face's box an extrusion has no v range to read
     with pytest.raises(bspline.BSplineError):
         bspline.NurbsSurface.from_freecad(Part.SurfaceOfExtrusion(open_curve, Vector(0, 0, 1)))
+
+
+def test_a_node_normal_against_all_its_neighbours_is_taken_from_inside():
+    """assemble.turned_node_normals: a node whose normal opposes those of every element
+    around it (OCC's at a degenerate corner can be the opposite one) gets the normal a
+    little way inside one of them; sound nodes are left as they are."""
+    from NagataWB import models
+    from NagataWB.patches.assemble import turned_node_normals
+    face = models.bspline_sheet().Faces[0]
+    u0, u1, v0, v1 = face.ParameterRange
+    us, vs = np.meshgrid(np.linspace(u0, u1, 5), np.linspace(v0, v1, 5), indexing="ij")
+    uv = np.stack([us.ravel(), vs.ravel()], axis=1)
+    normals = np.array([tuple(face.normalAt(a, b)) for a, b in uv])
+    ids = np.arange(len(uv)) + 100
+    quad = np.array([[5 * i + j, 5 * (i + 1) + j, 5 * (i + 1) + j + 1, 5 * i + j + 1]
+                     for i in range(4) for j in range(4)]) + 100
+    right = normals.copy()
+    normals[12] *= -1.0                  # the middle node
+    normals[0] *= -1.0                   # a corner node, in one element only
+    assert turned_node_normals(face, ids, uv, normals, (np.zeros((0, 3), int), quad)) == 2
+    assert np.allclose(normals, right, atol=1e-4)
+    assert turned_node_normals(face, ids, uv, normals, (np.zeros((0, 3), int), quad)) == 0
