@@ -1057,19 +1057,20 @@ class _Plan:
 
     def split_inverted_quads(self, model, folded, assemble, verify):
         """The folded faces' quads with an inverted corner become two triangles (see
-        assemble.split_inverted_quads), and those faces are measured again; returns how
+        assemble.split_inverted_quads), and the new triangles are measured; returns how
         many quads were split."""
         split = 0
         for fi in sorted(folded):
-            if fi in self.unverified:
+            if fi in self.unverified or fi not in self.patch_measures:
                 continue
-            n = assemble.split_inverted_quads(model, {fi})
-            if not n:
+            quads = np.flatnonzero(model.blocks["quad"]["face"] == fi)
+            rows = assemble.split_inverted_quads(model, {fi})
+            if not len(rows):
                 continue
-            split += n
-            per_kind, self.measured[fi] = verify.measure_face(model, fi, self._reference(fi, self.infos[fi - 1], verify),
-                                                              freeform=self.infos[fi - 1].surface is None)
-            self.patch_measures[fi] = per_kind
+            split += len(rows)
+            self.patch_measures[fi], self.measured[fi] = verify.remeasure_split(
+                model, fi, self._reference(fi, self.infos[fi - 1], verify), self.patch_measures[fi],
+                np.isin(quads, rows), freeform=self.infos[fi - 1].surface is None)
             self.measured_key[fi] = _face_patch_key(model, fi)
             self.patch_counts[fi] = sum(int((model.blocks[k]["face"] == fi).sum()) for k in model.KINDS)
         return split

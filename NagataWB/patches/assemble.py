@@ -288,13 +288,14 @@ def split_inverted_quads(model, faces):
     straight on through the node between them) become two triangles, cut along the
     diagonal from that corner, in place.  The sides keep their curves, so the
     neighbours' patches do not change; the diagonal takes the normal-based curve.
-    Returns how many quads were split.  (Straightening those sides instead changed the
+    Returns the rows of the quads split (in the quads' block as it was); their triangles
+    are appended to the triangles' block.  (Straightening those sides instead changed the
     cylinders beside a plane of gmsh_model1.igs, and put them out of tolerance.)"""
     from core.nagata import inverted_corners
     q = model.blocks["quad"]
     rows = np.flatnonzero(np.isin(q["face"], list(faces)))
     if not len(rows):
-        return 0
+        return rows
     conn, c, normals = q["conn"][rows], q["c"][rows], q["normals"][rows]
     # a collapsed quad [P, B, C, P] is an apex's or a cusp's: left as it is
     open_ = (conn[:, 0] != conn[:, 3]) & (conn[:, 0] != conn[:, 1]) & \
@@ -302,7 +303,7 @@ def split_inverted_quads(model, faces):
     corner = inverted_corners(model.nodes[conn], c, normals, QUAD_EDGES) & open_[:, None]
     bad = corner.any(axis=1)
     if not bad.any():
-        return 0
+        return rows[:0]
     k = np.argmax(corner[bad], axis=1)
     conn, c, normals, rows = conn[bad], c[bad], normals[bad], rows[bad]
     slot = np.zeros((4, 4), np.int64)          # the quad's c slot of each side
@@ -331,7 +332,7 @@ def split_inverted_quads(model, faces):
         q[key] = q[key][keep]
     model.add_patches("tri", np.concatenate(tri_conn), np.concatenate(tri_n), np.concatenate(tri_c),
                       np.concatenate([face, face]))
-    return int(len(rows))
+    return rows
 
 
 def straighten_folds(model, faces=None, keep=()):

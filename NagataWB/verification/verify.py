@@ -477,6 +477,33 @@ def remeasure_patches(model, face_index, reference, per_kind, changed, freeform=
     return face_maxima(per_kind)
 
 
+def remeasure_split(model, face_index, reference, per_kind, removed, freeform=False):
+    """After some of a face's quads were cut into triangles (appended last to the face's
+    triangles): their rows (removed: bool mask over the face's quads as measured in
+    per_kind) leave the quads' measures, and only the new triangles are measured (the
+    finer search); returns per_kind and the face maxima."""
+    import dataclasses
+    out = dict(per_kind)
+    tri = model.patches("tri", face_index)
+    known = len(per_kind["tri"].max_normal_deg) if "tri" in per_kind else 0
+    added = _measure(tri.subset(np.arange(known, len(tri))), reference, freeform, fine=True)
+    fields = [f.name for f in dataclasses.fields(added)
+              if isinstance(getattr(added, f.name), np.ndarray)]
+    if "tri" in per_kind:
+        old = per_kind["tri"]
+        out["tri"] = dataclasses.replace(old, **{k: np.concatenate([getattr(old, k), getattr(added, k)])
+                                                  for k in fields})
+    else:
+        out["tri"] = added
+    if "quad" in per_kind:
+        old, keep = per_kind["quad"], ~np.asarray(removed, bool)
+        if keep.any():
+            out["quad"] = dataclasses.replace(old, **{k: getattr(old, k)[keep] for k in fields})
+        else:
+            del out["quad"]
+    return out, face_maxima(out)
+
+
 def patch_ratios(per_kind, tolerance):
     """Worst measured/admissible ratio of every patch, {kind: (P,)} in the order of
     model.patches(kind, face) (> 1: the patch misses); tolerance: {radial_percent,

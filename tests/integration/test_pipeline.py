@@ -344,3 +344,22 @@ def test_cli_writes_json_and_reports(tmp_path):
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert r.returncode == 2 and "exists" in r.stderr
     assert (out / "tool.nagata.json").read_bytes() == before
+
+
+def test_folded_quads_on_planes_are_split_and_the_new_triangles_measured():
+    """The quarter indenter's two planes get, from gmsh's free quads, quads with two sides
+    along one arc: folded (180 deg) in the first pass.  With no refinement pass left they
+    are cut into triangles at that corner (split_quads), and a whole new measure of each
+    plane finds it within the tolerance, as reported.  (Straightening their curves
+    instead unfolded them too, but bent the sphere beside them: 4 deg.)"""
+    from NagataWB.verification import verify
+    result = pipeline.convert(models.sphere_indenter_quarter(), pipeline.Options(refine_passes=0))
+    tot = result.report["totals"]
+    assert tot["split_quads"] > 0, tot
+    planes = [f for f in result.report["faces"] if f["type"] == "plane"]
+    assert planes and result.exit_code == 0, result.report["faces"]
+    assert tot["straightened_edges"] == 0
+    for f in planes:
+        ref = pipeline._reference_surface(recognize.recognize(models.sphere_indenter_quarter().Faces[f["index"] - 1]), False)
+        _, maxima = verify.measure_face(result.model, f["index"], ref)
+        assert maxima["max_normal_deg"] <= DEFAULT.normal_deg, (f, maxima)

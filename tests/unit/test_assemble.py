@@ -119,7 +119,7 @@ def test_a_quad_with_two_sides_on_one_arc_is_cut_at_its_flat_corner():
                                  [-nodes[j][1], nodes[j][0], 0.0])
     model.add_patches("quad", [[0, 1, 2, 3], [4, 5, 6, 7]], up, c, [1, 2])
     assert inverted_corners(nodes[[[0, 1, 2, 3]]], c[:1], up[:1], QUAD_EDGES)[0, 1]
-    assert split_inverted_quads(model, {1}) == 1
+    assert split_inverted_quads(model, {1}).tolist() == [0]
     q, t = model.blocks["quad"], model.blocks["tri"]
     assert q["face"].tolist() == [2] and np.array_equal(q["c"][0], c[1])
     assert t["face"].tolist() == [1, 1]
@@ -134,7 +134,8 @@ def test_a_quad_with_two_sides_on_one_arc_is_cut_at_its_flat_corner():
     x = nodes[t["conn"]]
     assert (np.cross(x[:, 1] - x[:, 0], x[:, 2] - x[:, 0])[:, 2] > 0).all()
     # face 2's quad, the same, was left alone until asked for; then nothing is left to cut
-    assert split_inverted_quads(model, {1, 2}) == 1 and split_inverted_quads(model, {1, 2}) == 0
+    assert split_inverted_quads(model, {1, 2}).tolist() == [0]
+    assert len(split_inverted_quads(model, {1, 2})) == 0
 
 
 def test_straightening_leaves_the_curves_of_faces_it_must_keep():
