@@ -211,7 +211,6 @@ def convert(source, options=None, name=None):
         plan.refine(failing)
     # patches of faces measured folded that fold because of their curves get straighter
     # ones, measured again
-    plan.split_quads = plan.split_inverted_quads(model, plan.folded(), assemble, verify)
     folded = plan.folded()
     plan.straightened_edges = plan.straighten(model, folded, assemble, verify) if folded else 0
     gap, boundary, nonmanifold = verify.edge_gaps(model)
@@ -242,7 +241,7 @@ def convert(source, options=None, name=None):
               "averaged_edges": plan.averaged_edges,
               # mesh edges whose curves were straightened where patches still folded
               "straightened_edges": plan.straightened_edges,
-              # free-mesh quads of folded faces cut into two triangles at an inverted corner
+              # quads cut into two triangles at an inverted corner (not beside a cusp)
               "split_quads": plan.split_quads,
               # node normals OCC gave against those of every element around them, replaced
               # by the normal just inside an element
@@ -393,7 +392,7 @@ class _Plan:
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
         self.averaged_edges = 0  # shared mesh edges given their faces' mean curve (last pass)
         self.straightened_edges = 0  # mesh edges whose curves were straightened where patches folded
-        self.split_quads = 0     # quads cut into two triangles at an inverted corner
+        self.split_quads = 0     # quads cut into two triangles at an inverted corner (last pass)
         self.turned_normals = 0  # node normals OCC gave against all their neighbours' (last pass)
         from NagataWB.meshing.mesher import FaceMeshCache
         self.mesh_cache = FaceMeshCache()   # faces unchanged since the last pass keep their mesh
@@ -898,6 +897,11 @@ class _Plan:
         self._join_edges(asm, mesh)
         model = asm.build(source=self.name, tolerance=self.options.tolerance_dict(), flip=self.options.flip)
         self.averaged_edges = asm.averaged_edges
+        # a quad with two sides along one curved CAD edge (a free mesh's, a grid's squashed
+        # corner) folds at the node between them: two triangles instead (not beside a
+        # cusp, whose flat elements are the geometry's and converge)
+        self.split_quads = len(assemble.split_inverted_quads(
+            model, {fi for fi in mesh.faces if fi not in self.cusps}))
         return model
 
     def _nodes_on_faces(self, mesh):
@@ -1013,8 +1017,10 @@ class _Plan:
                 if fi in self.size_maps:
                     ratios = verify.patch_ratios(per_kind, opt.tolerance_dict())
                     centres = verify.patch_centres(model, fi)
+                    sizes = verify.patch_sizes(model, fi)
                     self.patch_errors[fi] = (np.concatenate([centres[k] for k in ratios]),
-                                             np.concatenate([ratios[k] for k in ratios]))
+                                             np.concatenate([ratios[k] for k in ratios]),
+                                             np.concatenate([sizes[k] for k in ratios]))
             self.seconds.setdefault(fi, {})["verify"] = round(time.perf_counter() - t_face, 3)
             self.measured[fi] = maxima
             self.measured_key[fi] = key
@@ -1054,26 +1060,6 @@ class _Plan:
     def folded(self):
         """Faces measured with a fold (a normal error past FOLD_DEG)."""
         return {fi for fi, m in self.measured.items() if (m.get("max_normal_deg") or 0.0) > FOLD_DEG}
-
-    def split_inverted_quads(self, model, folded, assemble, verify):
-        """The folded faces' quads with an inverted corner become two triangles (see
-        assemble.split_inverted_quads), and the new triangles are measured; returns how
-        many quads were split."""
-        split = 0
-        for fi in sorted(folded):
-            if fi in self.unverified or fi not in self.patch_measures:
-                continue
-            quads = np.flatnonzero(model.blocks["quad"]["face"] == fi)
-            rows = assemble.split_inverted_quads(model, {fi})
-            if not len(rows):
-                continue
-            split += len(rows)
-            self.patch_measures[fi], self.measured[fi] = verify.remeasure_split(
-                model, fi, self._reference(fi, self.infos[fi - 1], verify), self.patch_measures[fi],
-                np.isin(quads, rows), freeform=self.infos[fi - 1].surface is None)
-            self.measured_key[fi] = _face_patch_key(model, fi)
-            self.patch_counts[fi] = sum(int((model.blocks[k]["face"] == fi).sum()) for k in model.KINDS)
-        return split
 
     def straighten(self, model, folded, assemble, verify):
         """Straighten the curves of the folded faces' patches that fold (in place), and
@@ -1155,9 +1141,10 @@ class _Plan:
             if fi in self.size_maps and fi in self.patch_errors:
                 # smaller sizes only around the patches that miss, by their own ratios
                 from NagataWB.meshing import sizing
-                centres, ratios = self.patch_errors[fi]
+                centres, ratios, sizes = self.patch_errors[fi]
                 floor = sizing.MIN_SIZE_FRACTION * self.faces[fi - 1].BoundBox.DiagonalLength
-                self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres, ratios, min_size=floor)
+                self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres, ratios,
+                                                            min_size=floor, patch_sizes=sizes)
                 continue
             if folded and fi not in self.fallbacks:
                 # (not an extrusion's: frozen above) a folded grid (a squashed corner of a three-sided face, slivers along a

@@ -81,7 +81,12 @@ def _sizes(gmsh, job, curve_groups):
         fields.append(const)
     size_map = job.get("size_map")
     if size_map:
-        fields.append(_size_map_field(gmsh, np.asarray(size_map, float).reshape(-1, 4)))
+        pts = np.asarray(size_map, float).reshape(-1, 4)
+        coarse, cell = _size_map_field(gmsh, pts)
+        fields.append(coarse)
+        fine = _fine_size_field(gmsh, pts, cell)
+        if fine is not None:
+            fields.append(fine)
         gmsh.option.setNumber("Mesh.MeshSizeExtendFromBoundary", 0)
     if fields:
         low = gmsh.model.mesh.field.add("Min")
@@ -89,35 +94,85 @@ def _sizes(gmsh, job, curve_groups):
         gmsh.model.mesh.field.setAsBackgroundMesh(low)
 
 
-def _size_map_field(gmsh, pts, cells=16):
-    """A PostView field over a box of hexahedra around the points, each grid node given
-    the inverse-distance mean of the nearest sizes (gmsh interpolates it trilinearly; a
-    view of bare points cannot be, and gmsh 4.8's size callback does not work here)."""
+HEX_CORNERS = np.array([(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0),
+                        (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)], float)
+
+
+def _map_values(pts, xyz, scale):
+    """Inverse-distance mean of the nearest map sizes at points xyz (M, 3)."""
     from scipy.spatial import cKDTree
-    lo, hi = pts[:, :3].min(axis=0), pts[:, :3].max(axis=0)
-    pad = 0.02 * max(float(np.linalg.norm(hi - lo)), 1e-12)
-    lo, hi = lo - pad, hi + pad
-    axes = [np.linspace(lo[k], hi[k], cells + 1) for k in range(3)]
-    X, Y, Z = np.meshgrid(*axes, indexing="ij")
-    grid = np.stack([X, Y, Z], axis=-1)
     k = min(4, len(pts))
-    d, i = cKDTree(pts[:, :3]).query(grid.reshape(-1, 3), k=k)
-    d, i = d.reshape(len(grid.reshape(-1, 3)), -1), i.reshape(len(grid.reshape(-1, 3)), -1)
-    w = 1.0 / np.maximum(d, 1e-9 * pad)
-    value = ((w * pts[i, 3]).sum(axis=1) / w.sum(axis=1)).reshape(X.shape)
-    corners = [(0, 0, 0), (1, 0, 0), (1, 1, 0), (0, 1, 0), (0, 0, 1), (1, 0, 1), (1, 1, 1), (0, 1, 1)]
-    n = cells
-    xyz = [grid[a:a + n, b:b + n, c:c + n] for a, b, c in corners]      # (n, n, n, 3) each
-    val = [value[a:a + n, b:b + n, c:c + n] for a, b, c in corners]
+    d, i = cKDTree(pts[:, :3]).query(xyz, k=k)
+    d, i = d.reshape(len(xyz), -1), i.reshape(len(xyz), -1)
+    w = 1.0 / np.maximum(d, 1e-9 * scale)
+    return (w * pts[i, 3]).sum(axis=1) / w.sum(axis=1)
+
+
+def _hex_view_field(gmsh, name, origin, cell, cells, values_at):
+    """A PostView field of the hexahedra cells (H, 3) (integer positions) of a grid of
+    spacing `cell` from `origin`, each corner given values_at(corner points)."""
+    corners = origin + (cells[:, None, :] + HEX_CORNERS[None]) * cell       # (H, 8, 3)
+    values = values_at(corners.reshape(-1, 3)).reshape(len(cells), 8)
     # list data of a hexahedron: its 8 x, then 8 y, then 8 z, then 8 values
-    coords = np.stack(xyz, axis=-2)                                      # (n, n, n, 8, 3)
-    data = np.concatenate([coords[..., 0], coords[..., 1], coords[..., 2],
-                           np.stack(val, axis=-1)], axis=-1).reshape(-1)
-    view = gmsh.view.add("size map")
-    gmsh.view.addListData(view, "SH", n ** 3, data.tolist())
+    data = np.concatenate([corners[..., 0], corners[..., 1], corners[..., 2], values], axis=1)
+    view = gmsh.view.add(name)
+    gmsh.view.addListData(view, "SH", len(cells), data.ravel().tolist())
     field = gmsh.model.mesh.field.add("PostView")
     gmsh.model.mesh.field.setNumber(field, "ViewTag", view)
     return field
+
+
+def _size_map_field(gmsh, pts, cells=16):
+    """A PostView field over a box of hexahedra around the points, each grid node given
+    the inverse-distance mean of the nearest sizes (gmsh interpolates it trilinearly; a
+    view of bare points cannot be, and gmsh 4.8's size callback does not work here).
+    Returns the field and the grid's largest spacing."""
+    lo, hi = pts[:, :3].min(axis=0), pts[:, :3].max(axis=0)
+    pad = 0.02 * max(float(np.linalg.norm(hi - lo)), 1e-12)
+    lo, hi = lo - pad, hi + pad
+    step = (hi - lo) / cells
+    ijk = np.stack(np.meshgrid(*[np.arange(cells)] * 3, indexing="ij"), axis=-1).reshape(-1, 3)
+    field = _hex_view_field(gmsh, "size map", lo, step, ijk.astype(float),
+                            lambda x: _map_values(pts, x, pad))
+    return field, float(step.max())
+
+
+# hexahedra of the fine size grid at most (each point of the map that asks for sizes below
+# the coarse grid's spacing gets its neighbourhood; beyond this the fine grid coarsens)
+FINE_CELLS = 120_000
+
+
+def _fine_size_field(gmsh, pts, coarse_cell, reach=2.5):
+    """A second PostView field, of hexahedra only around the map points whose sizes are
+    below the coarse grid's spacing (within `reach` times their size), at about the
+    size they ask: the coarse grid alone smears a small size over its cell (6 mm cells
+    on models.bspline_sheet, 100 mm: a spot asking for 0.5 mm got 0.76 mm, with this
+    grid 0.57 mm; its first mesh's worst patch fell from 4.4 to 2.5 times the normal
+    tolerance).  Outside
+    its hexahedra gmsh's PostView gives no size, so the Min of both fields is the coarse
+    one there.  None when no point needs it."""
+    fine = pts[pts[:, 3] < coarse_cell]
+    if not len(fine):
+        return None
+    cell = float(np.median(fine[:, 3]))
+    scale = float(np.ptp(pts[:, :3], axis=0).max()) or 1.0
+    origin = pts[:, :3].min(axis=0) - 2.0 * reach * coarse_cell
+    for _ in range(20):
+        r = np.ceil(reach * np.maximum(fine[:, 3], cell) / cell).astype(np.int64)
+        if ((2 * r + 1) ** 3).sum() <= 8 * FINE_CELLS:
+            centre = np.floor((fine[:, :3] - origin) / cell).astype(np.int64)
+            blocks = []
+            for radius in np.unique(r):
+                mine = centre[r == radius]
+                span = np.arange(-radius, radius + 1)
+                offsets = np.stack(np.meshgrid(span, span, span, indexing="ij"), axis=-1).reshape(-1, 3)
+                blocks.append((mine[:, None, :] + offsets[None]).reshape(-1, 3))
+            cells = np.unique(np.concatenate(blocks), axis=0)
+            if len(cells) <= FINE_CELLS:
+                return _hex_view_field(gmsh, "fine size map", origin, cell, cells.astype(float),
+                                       lambda x: _map_values(pts, x, scale))
+        cell *= 1.5
+    return None
 
 
 def _elements(gmsh, surfaces, row):

@@ -16,6 +16,9 @@ Rules, in the order they are applied:
 - a mesh edge whose two faces' curves still differ (one that does not run along its CAD
   edge's node list) gets their mean c, so the surface is watertight; the report counts
   them (totals averaged_edges) and verification measures the result;
+- (split_inverted_quads, on faces without a cusp corner) a quad with an inverted corner,
+  where two of its sides run along one curved CAD edge, becomes two triangles cut from
+  that corner;
 - (straighten_folds, on the model that is written) a patch that still folds because of
   its curves (a corner whose curves cross, a normal turned over inside it) gets those
   mesh edges' c halved, on every patch sharing them, until it no longer folds (totals

@@ -477,33 +477,6 @@ def remeasure_patches(model, face_index, reference, per_kind, changed, freeform=
     return face_maxima(per_kind)
 
 
-def remeasure_split(model, face_index, reference, per_kind, removed, freeform=False):
-    """After some of a face's quads were cut into triangles (appended last to the face's
-    triangles): their rows (removed: bool mask over the face's quads as measured in
-    per_kind) leave the quads' measures, and only the new triangles are measured (the
-    finer search); returns per_kind and the face maxima."""
-    import dataclasses
-    out = dict(per_kind)
-    tri = model.patches("tri", face_index)
-    known = len(per_kind["tri"].max_normal_deg) if "tri" in per_kind else 0
-    added = _measure(tri.subset(np.arange(known, len(tri))), reference, freeform, fine=True)
-    fields = [f.name for f in dataclasses.fields(added)
-              if isinstance(getattr(added, f.name), np.ndarray)]
-    if "tri" in per_kind:
-        old = per_kind["tri"]
-        out["tri"] = dataclasses.replace(old, **{k: np.concatenate([getattr(old, k), getattr(added, k)])
-                                                  for k in fields})
-    else:
-        out["tri"] = added
-    if "quad" in per_kind:
-        old, keep = per_kind["quad"], ~np.asarray(removed, bool)
-        if keep.any():
-            out["quad"] = dataclasses.replace(old, **{k: getattr(old, k)[keep] for k in fields})
-        else:
-            del out["quad"]
-    return out, face_maxima(out)
-
-
 def patch_ratios(per_kind, tolerance):
     """Worst measured/admissible ratio of every patch, {kind: (P,)} in the order of
     model.patches(kind, face) (> 1: the patch misses); tolerance: {radial_percent,
@@ -530,6 +503,20 @@ def patch_centres(model, face_index):
         # local coordinates of the centroid: triangles have v <= u, corners (0,0) (1,0) (1,1)
         u, v = (np.array([2.0 / 3.0]), np.array([1.0 / 3.0])) if kind == "tri" else (np.array([0.5]), np.array([0.5]))
         out[kind] = patches.evaluate(u, v)[:, 0]
+    return out
+
+
+def patch_sizes(model, face_index):
+    """{kind: (P,)} mean chord of the sides of one face's patches (same order as
+    patch_ratios)."""
+    out = {}
+    for kind in model.KINDS:
+        b = model.blocks[kind]
+        conn = b["conn"][b["face"] == face_index]
+        if not len(conn):
+            continue
+        x = model.nodes[conn]
+        out[kind] = np.linalg.norm(np.roll(x, -1, axis=1) - x, axis=2).mean(axis=1)
     return out
 
 

@@ -116,6 +116,42 @@ def test_refine_size_map_shrinks_only_near_failing_patches():
     assert np.array_equal(sizing.refine_size_map(smap, centres, [1.0, 0.3, 0.9]), smap)
 
 
+def test_refine_size_map_shrinks_the_patch_where_the_mesh_was_coarser_than_the_map():
+    g = np.linspace(0.0, 100.0, 21)
+    x, y = np.meshgrid(g, g, indexing="ij")
+    smap = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size), np.full(x.size, 5.0)])
+    centres = np.array([[20.0, 20.0, 0.0], [80.0, 80.0, 0.0]])
+    ratio = np.array([8.0, 8.0])
+    out = sizing.refine_size_map(smap, centres, ratio, patch_sizes=[7.0, 3.0])
+    # the first patch came out larger than the map's 5: the map's size is shrunk; the
+    # second smaller: its own size is
+    assert out[-2:, 3] == pytest.approx([2.5, 1.5])
+
+
+def test_a_small_size_in_the_map_is_meshed_at_that_size(sheet):
+    """gmsh follows a size map whose sizes vary over much less than the face: around a
+    spot asking for 0.5 mm on the 100 mm sheet (the rest 4 mm) the triangles are about
+    0.5 mm (0.57 measured), away from it about 4 mm (the coarse grid of the size field
+    alone, 6 mm cells, gave 0.76 mm at the spot)."""
+    from NagataWB.meshing import mesher
+    u0, u1, v0, v1 = sheet.ParameterRange
+    uu, vv = np.meshgrid(np.linspace(u0, u1, 25), np.linspace(v0, v1, 25), indexing="ij")
+    pts = np.array([tuple(sheet.valueAt(a, b)) for a, b in zip(uu.ravel(), vv.ravel())])
+    spot = np.array(tuple(sheet.valueAt(0.5 * (u0 + u1), 0.5 * (v0 + v1))))
+    h = np.where(np.linalg.norm(pts - spot, axis=1) < 6.0, 0.5, 4.0)
+    smap = np.column_stack([pts, h])
+    shape = Part.Compound([sheet])
+    plans = {1: {"structured": False, "quads": False, "size": None, "size_map": smap.tolist()}}
+    counts = {i: max(1, math.ceil(e.Length / 4.0)) for i, e in enumerate(shape.Edges, start=1)}
+    r = mesher.mesh_shape(shape, plans, counts, input_name="sheet")
+    tri = r.faces[1].tri
+    x = r.nodes[tri]
+    side = np.linalg.norm(np.roll(x, -1, axis=1) - x, axis=2).mean(axis=1)
+    d = np.linalg.norm(x.mean(axis=1) - spot, axis=1)
+    assert 0.35 < np.median(side[d < 2.0]) < 0.68
+    assert 2.5 < np.median(side[d > 25.0]) < 5.5
+
+
 def test_patch_ratios_and_centres(sheet):
     model = structured_model(sheet, 6)
     per_kind, maxima = verify.measure_face(model, 1, verify.FaceReference(sheet), freeform=True)

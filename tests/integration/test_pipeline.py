@@ -347,11 +347,11 @@ def test_cli_writes_json_and_reports(tmp_path):
 
 
 def test_folded_quads_on_planes_are_split_and_the_new_triangles_measured():
-    """The quarter indenter's two planes get, from gmsh's free quads, quads with two sides
-    along one arc: folded (180 deg) in the first pass.  With no refinement pass left they
-    are cut into triangles at that corner (split_quads), and a whole new measure of each
-    plane finds it within the tolerance, as reported.  (Straightening their curves
-    instead unfolded them too, but bent the sphere beside them: 4 deg.)"""
+    """The quarter indenter's two quarter-disc planes are grids whose squashed corner cell
+    has two sides along the arc, folded (180 deg).  They are cut into triangles at that corner
+    (split_quads), and with no refinement pass a whole new measure of each plane finds
+    it within the tolerance, as reported.  (Straightening their curves after the last
+    pass unfolded them too, but bent the sphere beside them: 4 deg.)"""
     from NagataWB.verification import verify
     result = pipeline.convert(models.sphere_indenter_quarter(), pipeline.Options(refine_passes=0))
     tot = result.report["totals"]
