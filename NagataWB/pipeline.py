@@ -831,7 +831,9 @@ class _Plan:
         for fi, fm in mesh.faces.items():
             self.routes[fi] = (fm.route, [(r, re.sub(r"mesher: face \d+: ", "", why))
                                           for r, why in fm.attempts])
-            self.seconds.setdefault(fi, {})["mesh"] = round(fm.seconds, 3)
+            # (over all passes: a face whose mesh is taken again costs nothing more)
+            seconds = self.seconds.setdefault(fi, {})
+            seconds["mesh"] = round(seconds.get("mesh", 0.0) + fm.seconds, 3)
             if fm.route != "grid" and fi not in self.unstructured:
                 # the grid route failed there (a fold, a boundary it cannot lay out): the
                 # face is meshed freely from now on, its counts no longer paired
@@ -1021,7 +1023,8 @@ class _Plan:
                     self.patch_errors[fi] = (np.concatenate([centres[k] for k in ratios]),
                                              np.concatenate([ratios[k] for k in ratios]),
                                              np.concatenate([sizes[k] for k in ratios]))
-            self.seconds.setdefault(fi, {})["verify"] = round(time.perf_counter() - t_face, 3)
+            seconds = self.seconds.setdefault(fi, {})
+            seconds["verify"] = round(seconds.get("verify", 0.0) + time.perf_counter() - t_face, 3)
             self.measured[fi] = maxima
             self.measured_key[fi] = key
             self.unverified.discard(fi)

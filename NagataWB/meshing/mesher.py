@@ -681,7 +681,8 @@ class FaceMeshCache:
         for e in face.Edges:
             ei = index_of(e)
             h.update(b"%d:%d;" % (ei, ei in graded))
-            h.update(np.ascontiguousarray(nodes[edge_ids[ei]], dtype=float).tobytes())
+            h.update(np.ascontiguousarray(nodes[np.asarray(edge_ids.get(ei, ()), np.int64)],
+                                          dtype=float).tobytes())
         return h.hexdigest()
 
     def keep(self, done, keys, build):
@@ -714,7 +715,10 @@ class FaceMeshCache:
             return None
         m = entry[1]
         boundary_ids = np.unique(np.concatenate(
-            [np.asarray(edge_ids[index_of(e)], np.int64) for e in build.faces[fi - 1].Edges]))
+            [np.asarray(edge_ids.get(index_of(e), ()), np.int64) for e in build.faces[fi - 1].Edges]
+            + [np.zeros(0, np.int64)]))
+        if not len(boundary_ids):
+            return None
         d, k = cKDTree(build.node_xyz(boundary_ids)).query(m["xyz"])
         on_boundary = d <= 1e-12 * build.scale        # the same nodes: the same coordinates
         ids = np.empty(len(m["xyz"]), np.int64)

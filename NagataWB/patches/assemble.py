@@ -106,11 +106,17 @@ def turned_node_normals(face, ids, uv, normals, elements):
         np.add.at(against, rows.ravel(), opposed.ravel().astype(float))
         used.append(rows)
     turned = np.flatnonzero((votes > 0) & (against == votes))
+    if not len(turned):
+        return 0
+    # an element of each node (the last block's that holds it)
+    element_of = np.full(len(ids), -1, np.int64)
+    block_of = np.full(len(ids), -1, np.int64)
+    for b, rows in enumerate(used):
+        element_of[rows.ravel()] = np.repeat(np.arange(len(rows)), rows.shape[1])
+        block_of[rows.ravel()] = b
     fixed = 0
     for k in turned.tolist():
-        rows = next(r for r in used if (r == k).any())
-        element = rows[np.argmax((rows == k).any(axis=1))]
-        inside = uv[element].mean(axis=0)
+        inside = uv[used[block_of[k]][element_of[k]]].mean(axis=0)
         for step in (1e-6, 1e-4, 1e-2):
             try:
                 n = face.normalAt(*(uv[k] + step * (inside - uv[k])))
