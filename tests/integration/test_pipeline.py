@@ -283,7 +283,7 @@ def test_a_face_a_refinement_pass_cannot_mesh_keeps_the_plan_that_meshed_it(monk
             del result.faces[1]
         return result
     monkeypatch.setattr(mesher, "mesh_shape", losing)
-    result = pipeline.convert(models.sphere_indenter_quarter(), options)
+    result = pipeline.convert(models.chamfered_hex_nut(), options)
     assert len(calls) >= 3, "no second pass: the test needs a face that misses at first"
     assert 1 in calls[0] and calls[2] == calls[0]
     face = next(f for f in result.report["faces"] if f["index"] == 1)
@@ -308,15 +308,13 @@ def test_a_refinement_pass_still_meshing_at_the_time_limit_is_stopped(monkeypatc
             kwargs["poll"]()
         return real(shape, face_plans, *args, **kwargs)
     monkeypatch.setattr(mesher, "mesh_shape", slow)
-    result = pipeline.convert(models.sphere_indenter_quarter(),
+    result = pipeline.convert(models.chamfered_hex_nut(),
                               pipeline.Options(normal_deg=0.03, time_limit=12.0))
     tot = result.report["totals"]
     assert len(calls) == 2, "no second pass: pass 1 took too long here"
     assert tot["refinement_stopped"].startswith("time limit: pass 2 was still meshing"), tot
-    # (pass 1's misses here are folded quads on the planes, which the quads' split after
-    # the last pass undoes: the exit code is the written faces')
-    assert tot["refine_passes"] == 0
-    assert result.exit_code == (1 if tot["failed_faces"] else 0)
+    # (the nut's chamfer cones miss at 0.03 deg in pass 1, at their cusp corners)
+    assert tot["refine_passes"] == 0 and result.exit_code == 1
     assert all(f["patches"] > 0 and f["measured"] for f in result.report["faces"])
 
 
