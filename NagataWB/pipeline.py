@@ -389,6 +389,7 @@ class _Plan:
         self.unverified = set()  # faces whose patches were not measured (the time ran out)
         self.history = {}        # face -> worst tolerance ratio of each pass
         self.frozen = set()      # faces whose refinement stopped helping
+        self.count_history = {}  # free-form face -> its patch count in each refined pass
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
         self.averaged_edges = 0  # shared mesh edges given their faces' mean curve (last pass)
         self.straightened_edges = 0  # mesh edges whose curves were straightened where patches folded
@@ -1019,10 +1020,8 @@ class _Plan:
                 if fi in self.size_maps:
                     ratios = verify.patch_ratios(per_kind, opt.tolerance_dict())
                     centres = verify.patch_centres(model, fi)
-                    sizes = verify.patch_sizes(model, fi)
                     self.patch_errors[fi] = (np.concatenate([centres[k] for k in ratios]),
-                                             np.concatenate([ratios[k] for k in ratios]),
-                                             np.concatenate([sizes[k] for k in ratios]))
+                                             np.concatenate([ratios[k] for k in ratios]))
             seconds = self.seconds.setdefault(fi, {})
             seconds["verify"] = round(seconds.get("verify", 0.0) + time.perf_counter() - t_face, 3)
             self.measured[fi] = maxima
@@ -1125,6 +1124,17 @@ class _Plan:
                 # the order of convergence the last refinement showed
                 self.orders.setdefault(fi, []).append(
                     math.log(max(past[-2] / ratio, 1e-300)) / math.log(self.factors[fi]))
+            elif fi in self.size_maps:
+                # a free-form face refines its size map locally: the step it took is told
+                # by its patch count, so one whose error does not fall as its patches
+                # multiply stops being refined (see SLOW_ORDER)
+                counts = self.count_history.setdefault(fi, [])
+                counts.append(self.patch_counts.get(fi, 0))
+                if len(past) >= 2 and len(counts) >= 2 and counts[-2] > 0 \
+                        and counts[-1] > 1.1 * counts[-2]:
+                    step = math.sqrt(counts[-1] / counts[-2])
+                    self.orders.setdefault(fi, []).append(
+                        math.log(max(past[-2] / ratio, 1e-300)) / math.log(step))
             slow = self.orders.get(fi, [])[-2:]
             if may_freeze and ((len(past) >= 3 and ratio > 0.9 * past[-2] and past[-2] > 0.9 * past[-3])
                                or (len(slow) == 2 and max(slow) < SLOW_ORDER)):
@@ -1144,10 +1154,9 @@ class _Plan:
             if fi in self.size_maps and fi in self.patch_errors:
                 # smaller sizes only around the patches that miss, by their own ratios
                 from NagataWB.meshing import sizing
-                centres, ratios, sizes = self.patch_errors[fi]
+                centres, ratios = self.patch_errors[fi]
                 floor = sizing.MIN_SIZE_FRACTION * self.faces[fi - 1].BoundBox.DiagonalLength
-                self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres, ratios,
-                                                            min_size=floor, patch_sizes=sizes)
+                self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres, ratios, min_size=floor)
                 continue
             if folded and fi not in self.fallbacks:
                 # (not an extrusion's: frozen above) a folded grid (a squashed corner of a three-sided face, slivers along a

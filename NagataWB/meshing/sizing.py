@@ -429,17 +429,14 @@ def size_map_edge_request(size_map, points):
 
 
 def refine_size_map(size_map, patch_centres, patch_ratio, order=3.0, max_factor=2.0, min_size=None,
-                    reach=2.0, patch_sizes=None):
+                    reach=2.0):
     """A size map refined where the last mesh missed: every patch whose worst tolerance
     ratio exceeds 1 asks for sizes ratio^(1/order) smaller (errors fall like h^3 for the
     normal, h^4 for the radial error; at most max_factor per pass) within `reach` times
     the local size of its centre; the map elsewhere is left as it was.  The failing
     centres join the map as points of their own (so a map sparser than the patches still
     refines where they are).  min_size: floor of the sizes (default: the map's smallest
-    size / 10).  patch_sizes: the patches' own sizes (their mean side), where the mesh
-    may be coarser than the map asked: the smaller is shrunk (gmsh's triangles on
-    models.bspline_sheet came out up to 1.4 times the map's size).  Returns the new map
-    (P', 4)."""
+    size / 10).  Returns the new map (P', 4)."""
     size_map = np.asarray(size_map, dtype=float)
     centres = np.asarray(patch_centres, dtype=float).reshape(-1, 3)
     ratio = np.asarray(patch_ratio, dtype=float).ravel()
@@ -451,10 +448,7 @@ def refine_size_map(size_map, patch_centres, patch_ratio, order=3.0, max_factor=
     c = centres[miss]
     factor = np.minimum(ratio[miss] ** (1.0 / order), max_factor)
     # the size the last mesh had there, shrunk by each patch's own factor
-    had = map_sizes(size_map, c)
-    if patch_sizes is not None:
-        had = np.minimum(had, np.asarray(patch_sizes, dtype=float).ravel()[miss])
-    target = np.maximum(had / factor, floor)
+    target = np.maximum(map_sizes(size_map, c) / factor, floor)
     merged = np.vstack([size_map, np.column_stack([c, target])])
     # every map point within reach of a failing centre takes at most that centre's target
     pairs = cKDTree(merged[:, :3]).sparse_distance_matrix(cKDTree(c), reach * float(target.max()),

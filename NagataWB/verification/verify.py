@@ -506,20 +506,6 @@ def patch_centres(model, face_index):
     return out
 
 
-def patch_sizes(model, face_index):
-    """{kind: (P,)} mean chord of the sides of one face's patches (same order as
-    patch_ratios)."""
-    out = {}
-    for kind in model.KINDS:
-        b = model.blocks[kind]
-        conn = b["conn"][b["face"] == face_index]
-        if not len(conn):
-            continue
-        x = model.nodes[conn]
-        out[kind] = np.linalg.norm(np.roll(x, -1, axis=1) - x, axis=2).mean(axis=1)
-    return out
-
-
 def edge_gaps(model):
     """Largest gap between the curves of patches sharing a mesh edge, and edge use counts.
 

@@ -116,18 +116,6 @@ def test_refine_size_map_shrinks_only_near_failing_patches():
     assert np.array_equal(sizing.refine_size_map(smap, centres, [1.0, 0.3, 0.9]), smap)
 
 
-def test_refine_size_map_shrinks_the_patch_where_the_mesh_was_coarser_than_the_map():
-    g = np.linspace(0.0, 100.0, 21)
-    x, y = np.meshgrid(g, g, indexing="ij")
-    smap = np.column_stack([x.ravel(), y.ravel(), np.zeros(x.size), np.full(x.size, 5.0)])
-    centres = np.array([[20.0, 20.0, 0.0], [80.0, 80.0, 0.0]])
-    ratio = np.array([8.0, 8.0])
-    out = sizing.refine_size_map(smap, centres, ratio, patch_sizes=[7.0, 3.0])
-    # the first patch came out larger than the map's 5: the map's size is shrunk; the
-    # second smaller: its own size is
-    assert out[-2:, 3] == pytest.approx([2.5, 1.5])
-
-
 def test_a_small_size_in_the_map_is_meshed_at_that_size(sheet):
     """gmsh follows a size map whose sizes vary over much less than the face: around a
     spot asking for 0.5 mm on the 100 mm sheet (the rest 4 mm) the triangles are about
