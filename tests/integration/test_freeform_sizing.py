@@ -250,3 +250,22 @@ def test_a_curvature_spike_does_not_size_a_whole_sharp_edge():
     arc = Part.makeCircle(10.0, V(0, 0, 0), V(0, 0, 1), 0, 90)
     arc_bs = arc.Curve.toBSpline(arc.FirstParameter, arc.LastParameter).toShape()
     assert sizing._largest_curvature(arc_bs) == pytest.approx(0.1, rel=1e-3)
+
+
+def test_a_free_form_face_whose_error_does_not_fall_as_its_patches_multiply_is_frozen():
+    """_Plan.refine on a size-map face: the patch count tells the step each refinement
+    took; an error that falls by 13 % while the count doubles, twice (order 0.41 <
+    SLOW_ORDER; by more than 10 % a pass, so the rule of an error that stays does not
+    apply), stops it."""
+    from NagataWB import pipeline
+    shape = models.bspline_sheet()
+    plan = pipeline._Plan(shape, [recognize.recognize(f) for f in shape.Faces], Options(), "sheet")
+    assert 1 in plan.size_maps
+    centres = np.array([tuple(shape.Faces[0].valueAt(0.5, 0.5))])
+    for count, ratio in ((1000, 3.0), (2000, 2.6), (4000, 2.25)):
+        assert 1 not in plan.frozen
+        plan.patch_counts[1] = count
+        plan.measured[1] = {"max_normal_deg": 0.1 * ratio}
+        plan.patch_errors[1] = (centres, np.array([ratio]))
+        plan.refine({1: ratio})
+    assert plan.orders[1] == pytest.approx([0.41, 0.42], abs=0.01) and 1 in plan.frozen
