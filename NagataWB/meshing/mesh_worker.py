@@ -148,9 +148,8 @@ def _fine_size_field(gmsh, pts, coarse_cell, reach=2.5):
     size they ask: the coarse grid alone smears a small size over its cell (6 mm cells
     on models.bspline_sheet, 100 mm: a spot asking for 0.5 mm got 0.76 mm, with this
     grid 0.57 mm; its first mesh's worst patch fell from 4.4 to 2.5 times the normal
-    tolerance).  Outside
-    its hexahedra gmsh's PostView gives no size, so the Min of both fields is the coarse
-    one there.  None when no point needs it."""
+    tolerance).  Outside its hexahedra gmsh's PostView gives no size, so the Min of both
+    fields is the coarse one there.  None when no point needs it."""
     fine = pts[pts[:, 3] < coarse_cell]
     if not len(fine):
         return None

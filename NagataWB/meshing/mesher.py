@@ -31,9 +31,9 @@ down.  Each face goes down a chain of routes until one gives a valid mesh:
             taken only if every boundary segment survives
 
 A face no route can mesh is left out: result.failed says why (every route's reason).
-Given a `cache` (a dict kept between calls, as refinement passes do), a face whose plan
-and boundary nodes are those of its last mesh takes that mesh again instead of being
-meshed anew (FaceMeshCache).
+Given a `cache` (a FaceMeshCache kept between calls, as refinement passes do), a face
+whose plan and boundary nodes are those of its last mesh takes that mesh again instead
+of being meshed anew.
 Gmsh runs in `/usr/bin/python3 mesh_worker.py` processes (FreeCAD's GUI has its own
 binary as sys.executable), one face after the other; a crash, an exit or a hang on a
 face (per-face time limit) costs that face its route and the worker is restarted on the
@@ -742,9 +742,9 @@ class FoldedMesh(MeshError):
 
 
 # when no route gives a mesh without folded elements, the one with the fewest is taken if
-# they are at most this share of its elements (see _keep_folded) (a face left out is worse than one that
-# misses where a few elements fold: 1 to 9 of thousands on cylinders of
-# gmsh's SampleCrankshaft4A.stp whose p-curves do not meet)
+# they are at most this share of its elements (see _keep_folded): a face left out is
+# worse than one that misses where a few elements fold (1 to 9 of thousands on cylinders
+# of gmsh's SampleCrankshaft4A.stp whose p-curves do not meet)
 FOLD_CANDIDATE_SHARE = 0.02
 
 
