@@ -135,7 +135,7 @@ def convert(source, options=None, name=None):
     timer.lap("size")
     model = None
     refinement_stopped = None
-    last_seconds = last_face_seconds = None
+    last_seconds = last_estimate = None
     refinement_run = None      # plan.refinement of the last pass run (reported if the next stops)
     for refine_pass in range(options.refine_passes + 1):
         pass_start = time.perf_counter()
@@ -150,12 +150,16 @@ def convert(source, options=None, name=None):
             refinement_stopped = str(exc)
             plan.keep_last_pass(kept, refinement_run)
             break
+        estimate = sum(plan.estimates.values())
         if model is not None and options.time_limit is not None:
-            foreseen = plan.foresee(kept[0], last_seconds, last_face_seconds)
+            # the pass takes about as long as the last one, times the growth of the
+            # patches it plans (fusee's third pass planned 7 times the second's)
+            foreseen = last_seconds * max(1.0, estimate / max(last_estimate, 1))
             if pass_start - t_start + foreseen > options.time_limit:
                 refinement_stopped = _time_limit_stop(refine_pass + 1, options)
                 plan.keep_last_pass(kept, refinement_run)
                 break
+        last_estimate = estimate
         # each pass takes half of what is left of the bar, so it never runs backwards
         lo, hi = 1.0 - 0.9 * 0.5 ** refine_pass, 1.0 - 0.9 * 0.5 ** (refine_pass + 1)
         _progress(options, "%s: meshing (pass %d)" % (name, refine_pass + 1), lo)
@@ -197,11 +201,10 @@ def convert(source, options=None, name=None):
         if not failing or refine_pass == options.refine_passes:
             break
         now = time.perf_counter()
-        last_seconds, last_face_seconds = now - pass_start, plan.pass_face_seconds
-        if options.time_limit is not None and \
-                now - t_start + last_seconds - last_face_seconds > options.time_limit:
-            # the next pass takes at least what this one spent beside its faces: started
-            # only if it can end in time (checked again with its planned faces, above)
+        last_seconds = now - pass_start
+        if options.time_limit is not None and now - t_start + last_seconds > options.time_limit:
+            # the next pass takes at least about as long as this one: started only if it
+            # can end in time (checked again with its planned patches, above)
             refinement_stopped = _time_limit_stop(refine_pass + 2, options)
             break
         refinement_run = dict(plan.refinement)
@@ -342,9 +345,6 @@ QUALITY_JUMP = 2.0
 # a free curved face whose finest boundary spacing is this many times below its element
 # size grows its elements from the boundary at PLANE_GRADING (see mesh_plan)
 GROW_RATIO = 4.0
-# a pass is foreseen to take this many times the sum of its parts (see _Plan.foresee): one
-# that overran would leave faces not measured, worse than the last pass's
-FORESIGHT_MARGIN = 1.5
 # a face whose error fell slower than step^SLOW_ORDER in each of its last two refinements
 # is not refined further (the mesh is not what limits it)
 SLOW_ORDER = 0.5
@@ -390,8 +390,6 @@ class _Plan:
         self.history = {}        # face -> worst tolerance ratio of each pass
         self.frozen = set()      # faces whose refinement stopped helping
         self.count_history = {}  # free-form face -> its patch count in each refined pass
-        self.face_cost = {}      # face -> {mesh, verify}: seconds the last time it was done
-        self.pass_face_seconds = 0.0   # seconds the running pass spent meshing and measuring faces
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
         self.averaged_edges = 0  # shared mesh edges given their faces' mean curve (last pass)
         self.straightened_edges = 0  # mesh edges whose curves were straightened where patches folded
@@ -822,7 +820,6 @@ class _Plan:
 
     def mesh(self, face_plans, edge_counts):
         from NagataWB.meshing import mesher
-        self.pass_face_seconds = 0.0
         mesh = mesher.mesh_shape(self.shape, face_plans, edge_counts,
                                  timeout=self.options.mesh_timeout, input_name=self.name,
                                  poll=self.poll, edge_profiles=self.edge_profiles,
@@ -838,9 +835,6 @@ class _Plan:
             # (over all passes: a face whose mesh is taken again costs nothing more)
             seconds = self.seconds.setdefault(fi, {})
             seconds["mesh"] = round(seconds.get("mesh", 0.0) + fm.seconds, 3)
-            self.pass_face_seconds += fm.seconds
-            if fm.seconds > 0:
-                self.face_cost.setdefault(fi, {})["mesh"] = fm.seconds
             if fm.route != "grid" and fi not in self.unstructured:
                 # the grid route failed there (a fold, a boundary it cannot lay out): the
                 # face is meshed freely from now on, its counts no longer paired
@@ -1028,12 +1022,8 @@ class _Plan:
                     centres = verify.patch_centres(model, fi)
                     self.patch_errors[fi] = (np.concatenate([centres[k] for k in ratios]),
                                              np.concatenate([ratios[k] for k in ratios]))
-            spent = time.perf_counter() - t_face
             seconds = self.seconds.setdefault(fi, {})
-            seconds["verify"] = round(seconds.get("verify", 0.0) + spent, 3)
-            self.pass_face_seconds += spent
-            if self.measured_key.get(fi) != key:
-                self.face_cost.setdefault(fi, {})["verify"] = spent
+            seconds["verify"] = round(seconds.get("verify", 0.0) + time.perf_counter() - t_face, 3)
             self.measured[fi] = maxima
             self.measured_key[fi] = key
             self.unverified.discard(fi)
@@ -1107,24 +1097,6 @@ class _Plan:
                     self.patch_measures[fi] = per_kind
             keep |= harmed
         return 0
-
-    def foresee(self, last_estimates, last_seconds, last_face_seconds):
-        """Seconds the planned pass will take: what the last one spent beside its faces
-        (planning, assembly, the gmsh workers' start), and, for each face whose planned
-        patches changed (the others keep their mesh and measures), what it cost the last
-        time it was meshed and measured, times the growth of its patches; with a margin
-        of FORESIGHT_MARGIN.  (The whole last pass times the growth of all patches,
-        as before the faces kept their meshes, stopped pyocc_11752.stp after one pass of
-        110 s.)"""
-        overhead = max(0.0, last_seconds - last_face_seconds)
-        faces = 0.0
-        for fi, estimate in self.estimates.items():
-            before = last_estimates.get(fi)
-            if before == estimate:
-                continue
-            cost = self.face_cost.get(fi, {})
-            faces += (cost.get("mesh", 0.0) + cost.get("verify", 0.0)) * max(1.0, estimate / max(before or 1, 1))
-        return FORESIGHT_MARGIN * (overhead + faces)
 
     def keep_last_pass(self, kept, refinement_run):
         """A planned pass is not run: back to the last run pass's estimates, count
