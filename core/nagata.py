@@ -16,8 +16,13 @@ R1  parallel or antiparallel normals (|n0 - n1| or |n0 + n1| below PARALLEL_TOL,
     an angle below about 1e-9 rad from 0 or pi): c = 0, straight edge.  The formula is
     0/0 there; a straight edge is what a plane or a cylinder generator needs.
 R2  both normals tilt the same way along the chord, (n0.d)(n1.d) > 0: the data ask for
-    an S-curve, which a parabola cannot be, and whose |c| blows up as the normals become
-    parallel; c = 0 (the rule of foam-extend's nagataPatch).
+    an S-curve, which a parabola cannot be, and whose minimum-norm c blows up as the
+    normals become parallel; c keeps only its part along the mean normal m = unit(n0 + n1),
+    c.m = (n0.d - n1.d) / |n0 + n1|, the arc whose end tangents miss the two tangent planes
+    by the same angle (foam-extend's nagataPatch makes c = 0 there, a straight edge that
+    misses them by n0.b and n1.b, twice as much at worst: on a free-form sheet that rule
+    left edges whose normals turned 3.4 degrees straight, 1.0 deg of normal error where
+    this one has 0.67 at the same mesh).
 R3  a curve that would fold back (x'(t).d < 0 for some t, which happens exactly when
     |c.d| > |d|^2): c is scaled down to |c.d| = |d|^2, so the curve stays monotone
     along its chord.
@@ -44,7 +49,17 @@ R6  (normal-based curves) the part of c off the mean normal m = unit(n0 + n1), a
     swings 63 degrees off the chord and the patch folds at that corner.  An arc's c lies
     along m; a parabola whose end tangents make angles a0, a1 with the chord has
     |d| |a0 - a1| / (a0 + a1) along it, untouched up to a0/a1 of about 1.9.
-Order: R0-R2 zero c; R5, then R6, cap it; R3 and R4 last.
+R7  (normal-based curves) the sideways part of c, along w = unit(m x d), is capped at
+    C_SIDE |d| s (C_SIDE = 0.5, s = sin of the angle between the normals).  Where the
+    normals turn mostly across the chord (a twisted surface) while tilting along it by
+    slightly different amounts, the minimum-norm c takes that difference over the small
+    turn, (n0.d + n1.d) / |n0 - n1|, sideways: 0.1 to 0.3 |d| on a B-spline sheet however
+    fine its mesh, so that its worst patches' normal error fell by less than half when
+    their size halved (1.43 to 0.56 deg, 9 728 to 19 456 triangles), and not at all on
+    the pipeline's meshes.  On a smooth surface the true sideways bulge is of the order
+    of |d| s; capped there, the error falls as the square of the size (0.67 to 0.17 deg).
+    An arc or a helix has no sideways part.
+Order: R0 and R1 zero c; R2 keeps its part along m; R7, R5 and R6 cap it; R3 and R4 last.
 The result is always finite, and continuous in the data except across the R1/R2 switches.
 
 The c vector is computed in the basis {n0 + n1, n0 - n1} (orthogonal for unit normals),
@@ -60,6 +75,7 @@ C_MAX = 2.0
 C_TILT = 2.0
 PHI_NOISE = 1e-4
 C_TANGENTIAL = 0.3
+C_SIDE = 0.5
 CORNER_TURN_SHARE = 0.1    # see inverted_corners
 STRAIGHT_TURN = 1e-6       # rad: a corner's tangents this close to opposite run straight on
 MIN_CHORD = 2.0 ** -969    # R0 below this (np.finfo(float).tiny * 2^53)
@@ -145,7 +161,7 @@ def normal_edge_c(x0, x1, n0, n1):
 
     n0, n1 are the normals at x0, x1 (normalised here).  Satisfies n0.c = n0.d and
     n1.c = -n1.d (the curve is orthogonal to n0 at t=0 and to n1 at t=1), with the
-    minimum norm, outside the degenerate cases R0-R6 of the module docstring.
+    minimum norm, outside the degenerate cases R0-R7 of the module docstring.
     """
     d, n0, n1, usable, exponent = _inputs(x0, x1, n0, n1)
     s = n0 + n1
@@ -158,13 +174,25 @@ def normal_edge_c(x0, x1, n0, n1):
     parallel = ee < PARALLEL_TOL ** 2
     alpha = tp / np.where(pp > 0, pp, 1.0)
     beta = (tq - mu * tp) / np.where(parallel, 1.0, ee)
-    c = alpha[..., None] * p + beta[..., None] * e
+    # the parts along n0 + n1 (the mean normal) and along n0 - n1 (off it)
+    on_p = alpha[..., None] * p
+    on_e = beta[..., None] * e
+    along = np.where(swap[..., None], on_e, on_p)
+    off = np.where(swap[..., None], on_p, on_e)
+    # R2: an S-curve keeps its arc along the mean normal
     same_tilt = _dot(n0, d) * _dot(n1, d) > 0
-    degenerate = ~usable | parallel | same_tilt
-    c = np.where(degenerate[..., None], 0.0, c)
-    # R5: all but parallel normals bend no more than their tilts and turn ask
+    off = np.where(same_tilt[..., None], 0.0, off)
+    degenerate = ~usable | parallel
+    c = np.where(degenerate[..., None], 0.0, along + off)
     length = np.sqrt(_dot(d, d))
     turn = np.linalg.norm(np.cross(n0, n1), axis=-1)          # sin(phi)
+    # R7: no more sideways bulge than a smooth surface's normals turning by phi give
+    mean = _unit(n0 + n1)
+    w = _unit(np.cross(mean, d))
+    sideways = _dot(c, w)
+    cap = C_SIDE * length * turn
+    c = c + (np.clip(sideways, -cap, cap) - sideways)[..., None] * w
+    # R5: all but parallel normals bend no more than their tilts and turn ask
     tilt = C_TILT * (np.abs(_dot(n0, d)) + np.abs(_dot(n1, d)) + length * turn) \
         + C_MAX * length * np.minimum(1.0, (turn / PHI_NOISE) ** 2)
     cc = np.sqrt(_dot(c, c))
@@ -172,7 +200,6 @@ def normal_edge_c(x0, x1, n0, n1):
     c = c * np.where(over, tilt / np.where(over, cc, 1.0), 1.0)[..., None]
     # R6: the part of c across the mean normal (along the chord, or sideways) at most
     # C_TANGENTIAL |d|
-    mean = _unit(n0 + n1)
     along = _dot(c, mean)[..., None] * mean
     side = c - along
     ss = np.sqrt(_dot(side, side))

@@ -1,9 +1,10 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""Edge curves (normal- and tangent-based, rules R0-R6) and patch sets of core.nagata."""
+"""Edge curves (normal- and tangent-based, rules R0-R7) and patch sets of core.nagata."""
 import numpy as np
 import pytest
 
-from core.nagata import (C_MAX, C_TANGENTIAL, PARALLEL_TOL, QuadPatches, TriPatches, _limit, edge_points,
+from core import errors
+from core.nagata import (C_MAX, C_SIDE, C_TANGENTIAL, PARALLEL_TOL, QuadPatches, TriPatches, _limit, edge_points,
                          normal_edge_c, tangent_edge_c)
 
 
@@ -198,8 +199,107 @@ def test_degenerate_inputs():
     assert np.all(normal_edge_c(x0, x1, ez, [np.nan, 0, 1]) == 0)                # R0, NaN
     assert np.all(normal_edge_c(x0, x1, ez, ez) == 0)                            # R1, parallel
     assert np.all(normal_edge_c(x0, x1, ez, -ez) == 0)                           # R1, antiparallel
-    tilt = unit(np.array([0.3, 0, 1]))
-    assert np.all(normal_edge_c(x0, x1, tilt, unit(np.array([0.5, 0, 1]))) == 0)  # R2, same tilt
+
+
+def test_r2_an_s_curve_keeps_the_arc_that_misses_both_tangent_planes_alike():
+    """R2: normals tilting the same way along the chord ask for an S; c keeps only its
+    part along the mean normal, whose end tangents miss the two tangent planes by the same
+    angle (a straight edge, the foam-extend rule, misses one by n0.b)."""
+    x0, x1 = np.zeros(3), np.array([1.0, 0, 0])
+    n0, n1 = unit(np.array([0.3, 0, 1])), unit(np.array([0.5, 0, 1]))
+    c = normal_edge_c(x0, x1, n0, n1)
+    mean = unit(n0 + n1)
+    np.testing.assert_allclose(c, (c @ mean) * mean, atol=1e-15)
+    assert c @ mean == pytest.approx(((n0 - n1) @ (x1 - x0)) / np.linalg.norm(n0 + n1), rel=1e-12)
+    d = x1 - x0
+    miss0 = n0 @ (d - c)                     # x'(0) = d - c
+    miss1 = n1 @ (d + c)                     # x'(1) = d + c
+    assert miss0 == pytest.approx(miss1, rel=1e-12)
+    assert abs(miss0) < 0.9 * max(abs(n0 @ d), abs(n1 @ d))
+    # the reversed edge is the same curve
+    np.testing.assert_allclose(normal_edge_c(x1, x0, n1, n0), c, atol=1e-15)
+
+
+def test_r7_caps_the_sideways_bulge_of_twisted_normals():
+    """R7: normals that turn across the chord (a twisted surface) and tilt along it by
+    slightly different amounts; the minimum-norm c puts their difference over the small
+    turn sideways, here 0.17 |d|, and R7 caps it at C_SIDE |d| sin(phi).  The part along
+    the mean normal and the part along the chord are kept."""
+    x0, x1 = np.zeros(3), np.array([1.0, 0, 0])
+    n0 = unit(np.array([-0.002, 0.0, 1.0]))
+    n1 = unit(np.array([0.006, -0.02, 1.0]))
+    raw = textbook_c(x0, x1, n0, n1)
+    mean = unit(n0 + n1)
+    w = unit(np.cross(mean, x1 - x0))
+    assert abs(raw @ w) > 0.15
+    c = normal_edge_c(x0, x1, n0, n1)
+    turn = np.linalg.norm(np.cross(n0, n1))
+    assert abs(c @ w) == pytest.approx(C_SIDE * turn, rel=1e-9)
+    assert c @ mean == pytest.approx(raw @ mean, rel=1e-9)
+    chord = unit(np.cross(w, mean))
+    assert c @ chord == pytest.approx(raw @ chord, rel=1e-9)
+    # an arc and a helix have no sideways part: untouched
+    for pitch in (0.0, 0.4):
+        a, b = np.array([np.cos(-0.2), np.sin(-0.2), -pitch]), np.array([np.cos(0.2), np.sin(0.2), pitch])
+        na, nb = a * [1, 1, 0], b * [1, 1, 0]
+        np.testing.assert_allclose(normal_edge_c(a, b, na, nb), textbook_c(a, b, unit(na), unit(nb)), atol=1e-14)
+
+
+def _bumps(x, y):
+    """Height of two Gaussian humps over 100 x 60 (the pattern of models.bspline_sheet),
+    with its first and second derivatives: z, zx, zy, zxx, zxy, zyy."""
+    out = np.zeros((6,) + np.shape(x))
+    for a, cx, cy, r2 in ((12.0, 25.0, 18.0, 400.0), (-9.6, 75.0, 42.0, 300.0)):
+        dx, dy = x - cx, y - cy
+        g = a * np.exp(-(dx * dx + dy * dy) / r2)
+        out += np.array([g, -2 * dx / r2 * g, -2 * dy / r2 * g, (4 * dx * dx / r2 ** 2 - 2 / r2) * g,
+                         4 * dx * dy / r2 ** 2 * g, (4 * dy * dy / r2 ** 2 - 2 / r2) * g])
+    return out
+
+
+class _BumpsReference:
+    """core.errors reference for the graph of _bumps: feet by Newton on the squared distance."""
+
+    @staticmethod
+    def point_normal(x, y):
+        z, zx, zy = _bumps(x, y)[:3]
+        n = np.stack([-zx, -zy, np.ones_like(z)], axis=-1)
+        return np.stack([x, y, z], axis=-1), unit(n)
+
+    def deviation(self, p, n):
+        x, y = p[..., 0].copy(), p[..., 1].copy()
+        for _ in range(6):
+            z, zx, zy, zxx, zxy, zyy = _bumps(x, y)
+            r = p[..., 2] - z
+            gx, gy = (x - p[..., 0]) - r * zx, (y - p[..., 1]) - r * zy
+            hxx, hxy, hyy = 1 + zx * zx - r * zxx, zx * zy - r * zxy, 1 + zy * zy - r * zyy
+            det = hxx * hyy - hxy * hxy
+            x, y = x - (hyy * gx - hxy * gy) / det, y - (hxx * gy - hxy * gx) / det
+        foot, nf = self.point_normal(x, y)
+        cos = np.clip(dot(unit(n), nf), -1.0, 1.0)
+        return dot(p - foot, nf), np.full(x.shape, np.nan), np.degrees(np.arccos(cos))
+
+
+def test_free_form_patches_converge_as_the_square_of_their_size():
+    """On a smooth free-form surface (two humps, a saddle between them) the worst patch's
+    normal error must fall about four times when the structured grid's spacing halves.
+    Before R2 kept the arc and R7 capped the sideways bulge it fell 2.1 times for quads
+    (0.76 to 0.37 deg) and 3.1 for triangles (1.10 to 0.36), and on the pipeline's
+    unstructured triangles of models.bspline_sheet not at all."""
+    ref = _BumpsReference()
+    worst = {}
+    for n in (40, 80):
+        xs, ys = np.meshgrid(np.linspace(0, 100, n + 1), np.linspace(0, 60, int(0.6 * n) + 1), indexing="ij")
+        x, normals = ref.point_normal(xs.ravel(), ys.ravel())
+        idx = np.arange(xs.size).reshape(xs.shape)
+        quads = np.stack([idx[:-1, :-1], idx[1:, :-1], idx[1:, 1:], idx[:-1, 1:]], axis=-1).reshape(-1, 4)
+        tris = np.concatenate([quads[:, [0, 1, 2]], quads[:, [0, 2, 3]]])
+        for cls, conn in ((QuadPatches, quads), (TriPatches, tris)):
+            e = errors.measure(cls.from_normals(x[conn], normals[conn]), ref)
+            worst[cls.kind, n] = float(e.max_normal_deg.max())
+    for kind in ("quad", "tri"):
+        assert worst[kind, 40] / worst[kind, 80] > 3.5, worst
+    assert worst["quad", 80] < 0.06 and worst["tri", 80] < 0.15, worst
 
 
 def test_nearly_antiparallel_normals_are_capped():

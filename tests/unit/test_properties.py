@@ -7,7 +7,7 @@ from hypothesis import strategies as st
 
 from core import convert
 from core.model import ContactModel, dumps, loads
-from core.nagata import C_MAX, C_TANGENTIAL, C_TILT, PHI_NOISE, QuadPatches, TriPatches, normal_edge_c, tangent_edge_c
+from core.nagata import C_MAX, C_SIDE, C_TANGENTIAL, C_TILT, PHI_NOISE, QuadPatches, TriPatches, normal_edge_c, tangent_edge_c
 
 SETTINGS = settings(max_examples=75, deadline=None, database=None)   # no .hypothesis folder in the tree
 
@@ -67,8 +67,12 @@ def test_normal_c_is_finite_bounded_and_solves_its_equations(e):
     mean = u0 + u1
     mean = mean / max(np.linalg.norm(mean), 1e-300)
     side = np.linalg.norm(c - (c @ mean) * mean)           # R6's part of c
+    w = np.cross(mean, d)
+    w = w / max(np.linalg.norm(w), 1e-300)
     free = (np.linalg.norm(c) < min(C_MAX * length, bend) * (1 - 1e-9) and abs(c @ d) < (d @ d) * (1 - 1e-9)
-            and side < C_TANGENTIAL * length * (1 - 1e-9))
+            and side < C_TANGENTIAL * length * (1 - 1e-9)
+            and (u0 @ d) * (u1 @ d) <= 0                          # R2
+            and abs(c @ w) < C_SIDE * length * turn * (1 - 1e-9))  # R7
     if free and np.any(c != 0):
         tol = 1e-11 * (np.linalg.norm(c) + length)
         assert abs(n0 @ c - n0 @ d) <= tol
