@@ -348,6 +348,18 @@ GROW_RATIO = 4.0
 # a face whose error fell slower than step^SLOW_ORDER in each of its last two refinements
 # is not refined further (the mesh is not what limits it)
 SLOW_ORDER = 0.5
+# a free-form face whose worst ratio stays but whose missing patches fell below this share
+# of the last pass's is still refined: remeshed freely, its worst element moves (the
+# B-spline sheet of models.bspline_sheet: 87, 40, 34, 14 patches missing, the worst 2.38,
+# 1.72, 1.71, 1.71 times the tolerance, each time somewhere else)
+FEWER_MISSES = 0.7
+# ... or whose worst patch is more than this many of its map's local sizes from the last
+# pass's worst (the sheet's in-process copy: the worst at 1.47, 1.38, 1.28 times the
+# tolerance, each somewhere else, while its misses went 22, 3, 8)
+WORST_MOVED = 4.0
+# a free-form face's size map shrinks where patches miss by (ratio / MAP_AIM)^(1 / MAP_ORDER)
+MAP_ORDER = 2.0
+MAP_AIM = 0.9
 
 
 class _Plan:
@@ -390,6 +402,7 @@ class _Plan:
         self.history = {}        # face -> worst tolerance ratio of each pass
         self.frozen = set()      # faces whose refinement stopped helping
         self.count_history = {}  # free-form face -> its patch count in each refined pass
+        self.miss_history = {}   # free-form face -> (patches missing, worst centre), per pass
         self.edge_uv = {}        # (face, edge) -> (u, v) of the edge samples, free-form faces
         self.averaged_edges = 0  # shared mesh edges given their faces' mean curve (last pass)
         self.straightened_edges = 0  # mesh edges whose curves were straightened where patches folded
@@ -1136,8 +1149,22 @@ class _Plan:
                     self.orders.setdefault(fi, []).append(
                         math.log(max(past[-2] / ratio, 1e-300)) / math.log(step))
             slow = self.orders.get(fi, [])[-2:]
-            if may_freeze and ((len(past) >= 3 and ratio > 0.9 * past[-2] and past[-2] > 0.9 * past[-3])
-                               or (len(slow) == 2 and max(slow) < SLOW_ORDER)):
+            stalled = len(past) >= 3 and ratio > 0.9 * past[-2] and past[-2] > 0.9 * past[-3]
+            if fi in self.size_maps and fi in self.patch_errors:
+                # a free face is remeshed whole, so its worst patch moves: it has stalled
+                # only where the worst patch stays where it was and the misses are as many
+                centres, ratios = self.patch_errors[fi]
+                misses = self.miss_history.setdefault(fi, [])
+                worst = centres[int(np.nanargmax(ratios))] if len(ratios) else None
+                misses.append((int(np.count_nonzero(ratios > 1.0)), worst))
+                if len(misses) >= 2:
+                    (before, where), (now, here) = misses[-2], misses[-1]
+                    from NagataWB.meshing import sizing
+                    moved = where is not None and here is not None and np.linalg.norm(here - where) > \
+                        WORST_MOVED * float(sizing.map_sizes(self._size_map(fi), here[None])[0])
+                    if moved or now < FEWER_MISSES * before:
+                        stalled = False
+            if may_freeze and (stalled or (len(slow) == 2 and max(slow) < SLOW_ORDER)):
                 # refining did not help, twice (a free mesh's worst element may not improve
                 # in one pass; a node the file puts off its face never does), or helped far
                 # less than the steps shrank (an error that is not the mesh's: counts
@@ -1156,7 +1183,12 @@ class _Plan:
                 from NagataWB.meshing import sizing
                 centres, ratios = self.patch_errors[fi]
                 floor = sizing.MIN_SIZE_FRACTION * self.faces[fi - 1].BoundBox.DiagonalLength
-                self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres, ratios, min_size=floor)
+                # (the normal error of free-form patches falls as the square of their size:
+                # tests/unit/test_nagata.py; aiming a little below the tolerance, as a
+                # remeshed free face's worst element lands anywhere near it)
+                self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres,
+                                                            ratios / MAP_AIM, order=MAP_ORDER,
+                                                            min_size=floor)
                 continue
             if folded and fi not in self.fallbacks:
                 # (not an extrusion's: frozen above) a folded grid (a squashed corner of a three-sided face, slivers along a
