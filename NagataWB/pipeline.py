@@ -1155,7 +1155,7 @@ class _Plan:
                 # only where the worst patch stays where it was and the misses are as many
                 centres, ratios = self.patch_errors[fi]
                 misses = self.miss_history.setdefault(fi, [])
-                worst = centres[int(np.nanargmax(ratios))] if len(ratios) else None
+                worst = centres[int(np.nanargmax(ratios))] if np.isfinite(ratios).any() else None
                 misses.append((int(np.count_nonzero(ratios > 1.0)), worst))
                 if len(misses) >= 2:
                     (before, where), (now, here) = misses[-2], misses[-1]

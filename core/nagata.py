@@ -54,9 +54,9 @@ R7  (normal-based curves) the sideways part of c, along w = unit(m x d), is capp
     normals turn mostly across the chord (a twisted surface) while tilting along it by
     slightly different amounts, the minimum-norm c takes that difference over the small
     turn, (n0.d + n1.d) / |n0 - n1|, sideways: 0.1 to 0.3 |d| on a B-spline sheet however
-    fine its mesh, so that its worst patches' normal error fell by less than half when
-    their size halved (1.43 to 0.56 deg, 9 728 to 19 456 triangles), and not at all on
-    the pipeline's meshes.  On a smooth surface the true sideways bulge is of the order
+    fine its mesh, so that its worst patches' normal error fell only 2.5 times when their
+    size halved (1.43 to 0.56 deg, 4 864 to 19 456 triangles of a structured grid; 4
+    times is the square law), and not at all on the pipeline's free meshes.  On a smooth surface the true sideways bulge is of the order
     of |d| s; capped there, the error falls as the square of the size (0.67 to 0.17 deg).
     An arc or a helix has no sideways part.
 Order: R0 and R1 zero c; R2 keeps its part along m; R7, R5 and R6 cap it; R3 and R4 last.
