@@ -357,9 +357,12 @@ FEWER_MISSES = 0.7
 # pass's worst (the sheet's in-process copy: the worst at 1.47, 1.38, 1.28 times the
 # tolerance, each somewhere else, while its misses went 22, 3, 8)
 WORST_MOVED = 4.0
-# a free-form face's size map shrinks where patches miss by (ratio / MAP_AIM)^(1 / MAP_ORDER)
-MAP_ORDER = 2.0
-MAP_AIM = 0.9
+# a free-form face's size map shrinks where patches miss by (ratio / MAP_AIM)^(1 / MAP_ORDER).
+# (Free-form patches' normal error falls as the square of their size, but order 2 with an
+# aim of 0.9 refined a face of gmsh_periodic_u_cst.step whose CAD edges lie off it from
+# 8 404 to 30 796 triangles in one pass, which gmsh folded over itself: kept at 3 and 1.)
+MAP_ORDER = 3.0
+MAP_AIM = 1.0
 
 
 class _Plan:
@@ -1162,7 +1165,10 @@ class _Plan:
                     from NagataWB.meshing import sizing
                     moved = where is not None and here is not None and np.linalg.norm(here - where) > \
                         WORST_MOVED * float(sizing.map_sizes(self._size_map(fi), here[None])[0])
-                    if moved or now < FEWER_MISSES * before:
+                    # (and only while the worst still falls: a face whose CAD edges lie
+                    # off it, as on gmsh_periodic_u_cst.step, bounces and was refined into
+                    # a mesh gmsh folded over itself)
+                    if (moved or now < FEWER_MISSES * before) and ratio < past[-2]:
                         stalled = False
             if may_freeze and (stalled or (len(slow) == 2 and max(slow) < SLOW_ORDER)):
                 # refining did not help, twice (a free mesh's worst element may not improve
@@ -1183,9 +1189,6 @@ class _Plan:
                 from NagataWB.meshing import sizing
                 centres, ratios = self.patch_errors[fi]
                 floor = sizing.MIN_SIZE_FRACTION * self.faces[fi - 1].BoundBox.DiagonalLength
-                # (the normal error of free-form patches falls as the square of their size:
-                # tests/unit/test_nagata.py; aiming a little below the tolerance, as a
-                # remeshed free face's worst element lands anywhere near it)
                 self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres,
                                                             ratios / MAP_AIM, order=MAP_ORDER,
                                                             min_size=floor)

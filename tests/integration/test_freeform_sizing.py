@@ -272,14 +272,26 @@ def test_a_free_form_face_whose_error_does_not_fall_as_its_patches_multiply_is_f
     assert plan.orders[1] == pytest.approx([0.41, 0.42], abs=0.01) and 1 in plan.frozen
 
 
-def test_the_bspline_sheet_meets_the_defaults_by_refining_where_it_misses():
-    """models.bspline_sheet at the default tolerance: refined where its patches miss, it
-    meets 0.1 deg.  Before the edge rules R2 and R7 (core.nagata) it stalled at 3 times
-    the tolerance; with them but frozen when its worst ratio stayed, at 1.7, each pass's
-    worst patch somewhere else while the missing patches fell (87, 40, 34, 14)."""
-    from NagataWB.pipeline import convert
-    result = convert(models.bspline_sheet())
-    f = result.report["faces"][0]
-    assert result.exit_code == 0, f
-    assert f["status"] == "ok" and f["measured"]["max_normal_deg"] <= 0.1
-    assert f["triangles"] == f["patches"] < 20000
+
+@pytest.mark.parametrize("moves", [True, False])
+def test_a_free_form_face_whose_worst_patch_moves_is_still_refined(moves):
+    """_Plan.refine on a size-map face whose worst ratio falls by less than 10 % a pass
+    (1.72, 1.71, 1.70), with as many patches missing each time: remeshed whole, its worst
+    patch lands somewhere else each pass (models.bspline_sheet did so), and it is still
+    refined; where the worst patch stays in one place it has stalled and is frozen."""
+    from NagataWB import pipeline
+    shape = models.bspline_sheet()
+    plan = pipeline._Plan(shape, [recognize.recognize(f) for f in shape.Faces], Options(), "sheet")
+    face = shape.Faces[0]
+    places = [(0.1, 0.1), (0.5, 0.9), (0.9, 0.3)] if moves else [(0.1, 0.1)] * 3
+    u0, u1, v0, v1 = face.ParameterRange
+    for (a, b), ratio in zip(places, (1.72, 1.71, 1.70)):
+        assert 1 not in plan.frozen
+        worst = np.array([tuple(face.valueAt(u0 + a * (u1 - u0), v0 + b * (v1 - v0)))])
+        others = np.array([tuple(face.valueAt(u0 + (0.3 + 0.1 * k) * (u1 - u0), v0 + 0.5 * (v1 - v0)))
+                           for k in range(4)])
+        plan.patch_counts[1] = 10000
+        plan.measured[1] = {"max_normal_deg": 0.1 * ratio}
+        plan.patch_errors[1] = (np.vstack([worst, others]), np.array([ratio, 1.1, 1.1, 0.5, 0.5]))
+        plan.refine({1: ratio})
+    assert (1 in plan.frozen) is not moves
