@@ -1165,9 +1165,9 @@ class _Plan:
                     from NagataWB.meshing import sizing
                     moved = where is not None and here is not None and np.linalg.norm(here - where) > \
                         WORST_MOVED * float(sizing.map_sizes(self._size_map(fi), here[None])[0])
-                    # (and only while the worst still falls: a face whose CAD edges lie
-                    # off it, as on gmsh_periodic_u_cst.step, bounces and was refined into
-                    # a mesh gmsh folded over itself)
+                    # (and only while the worst still falls: one that rises, as on the
+                    # face of gmsh_periodic_u_cst.step whose CAD edges lie off it, 5.09,
+                    # 7.68, 11.58, is frozen as before)
                     if (moved or now < FEWER_MISSES * before) and ratio < past[-2]:
                         stalled = False
             if may_freeze and (stalled or (len(slow) == 2 and max(slow) < SLOW_ORDER)):
