@@ -1123,6 +1123,7 @@ class _Plan:
     def refine(self, failing):
         """Smaller steps on failing faces: errors fall like step^3 (normal) to step^4 (radial),
         so a factor of ratio^(1/3), between 1.25 and 2, reaches the tolerance in a pass or two."""
+        from NagataWB.meshing import sizing
         self.passes += 1
         # (what restore_lost goes back to for a face the next pass cannot mesh)
         self.before_refine = {"refinement": dict(self.refinement), "size_maps": dict(self.size_maps),
@@ -1153,16 +1154,17 @@ class _Plan:
                         math.log(max(past[-2] / ratio, 1e-300)) / math.log(step))
             slow = self.orders.get(fi, [])[-2:]
             stalled = len(past) >= 3 and ratio > 0.9 * past[-2] and past[-2] > 0.9 * past[-3]
-            if fi in self.size_maps and fi in self.patch_errors:
+            # a free-form face's per-patch centres and ratios of the last pass
+            map_errors = self.patch_errors.get(fi) if fi in self.size_maps else None
+            if map_errors is not None:
                 # a free face is remeshed whole, so its worst patch moves: it has stalled
                 # only where the worst patch stays where it was and the misses are as many
-                centres, ratios = self.patch_errors[fi]
+                centres, ratios = map_errors
                 misses = self.miss_history.setdefault(fi, [])
                 worst = centres[int(np.nanargmax(ratios))] if np.isfinite(ratios).any() else None
                 misses.append((int(np.count_nonzero(ratios > 1.0)), worst))
                 if len(misses) >= 2:
                     (before, where), (now, here) = misses[-2], misses[-1]
-                    from NagataWB.meshing import sizing
                     moved = where is not None and here is not None and np.linalg.norm(here - where) > \
                         WORST_MOVED * float(sizing.map_sizes(self._size_map(fi), here[None])[0])
                     # (and only while the worst still falls: one that rises, as on the
@@ -1184,10 +1186,9 @@ class _Plan:
                 self.frozen.add(fi)
             if fi in self.frozen:
                 continue
-            if fi in self.size_maps and fi in self.patch_errors:
+            if map_errors is not None:
                 # smaller sizes only around the patches that miss, by their own ratios
-                from NagataWB.meshing import sizing
-                centres, ratios = self.patch_errors[fi]
+                # (centres, ratios: unpacked above)
                 floor = sizing.MIN_SIZE_FRACTION * self.faces[fi - 1].BoundBox.DiagonalLength
                 self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres,
                                                             ratios / MAP_AIM, order=MAP_ORDER,

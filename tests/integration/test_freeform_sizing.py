@@ -272,7 +272,6 @@ def test_a_free_form_face_whose_error_does_not_fall_as_its_patches_multiply_is_f
     assert plan.orders[1] == pytest.approx([0.41, 0.42], abs=0.01) and 1 in plan.frozen
 
 
-
 @pytest.mark.parametrize("moves", [True, False])
 def test_a_free_form_face_whose_worst_patch_moves_is_still_refined(moves):
     """_Plan.refine on a size-map face whose worst ratio falls by less than 10 % a pass
