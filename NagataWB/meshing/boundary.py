@@ -156,9 +156,27 @@ def _same_period(loops, face):
                     side.uv[:, axis] -= shift
 
 
+# consecutive p-curves that miss each other by at most this share of the shorter of
+# their sides (in u, v) are joined at the gap's middle, bent to it over BLEND_GAPS gaps
+SNAP_SHARE = 0.1
+BLEND_GAPS = 5.0
+
+
+def _uv_length(side):
+    return float(np.linalg.norm(np.diff(side.uv, axis=0), axis=1).sum())
+
+
+def _bend_start(side, target, stretch):
+    """Move side.uv[0] to target, the points after it by a share falling linearly to
+    zero at arc length `stretch` along the side (its shape elsewhere kept)."""
+    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(side.uv, axis=0), axis=1))])
+    weight = np.clip(1.0 - along / max(stretch, 1e-300), 0.0, 1.0)
+    side.uv = side.uv + weight[:, None] * (target - side.uv[0])[None, :]
+
+
 def _close(sides, face):
     """Check that consecutive sides meet in (u, v), shifting whole periods where a
-    periodic surface's p-curves disagree by one."""
+    periodic surface's p-curves disagree by one and closing gaps small against both sides."""
     s = face.Surface
     periods = (s.UPeriod() if s.isUPeriodic() else 0.0, s.VPeriod() if s.isVPeriodic() else 0.0)
     u0, u1, v0, v1 = face.ParameterRange
@@ -173,8 +191,19 @@ def _close(sides, face):
         a, b = sides[k - 1], sides[k]
         gap = np.abs(a.uv[-1] - b.uv[0]).max()
         if gap > 1e-5 * scale:
-            raise BoundaryError("edges %d and %d do not meet in the face's parameters (gap %.3g)"
-                                % (a.edge, b.edge, gap))
+            # p-curves written to a looser tolerance than their shared vertex (0.0004 on a
+            # 0.02-long side of a face of gmsh_917_fusee.stp, which was left unmeshed): a
+            # gap small against both sides is closed at its middle, each side bent
+            # towards it over a stretch BLEND_GAPS times the gap
+            distance = np.linalg.norm(a.uv[-1] - b.uv[0])
+            if distance > SNAP_SHARE * min(_uv_length(a), _uv_length(b)):
+                raise BoundaryError("edges %d and %d do not meet in the face's parameters "
+                                    "(gap %.3g)" % (a.edge, b.edge, gap))
+            middle = 0.5 * (a.uv[-1] + b.uv[0])
+            _bend_start(b, middle, BLEND_GAPS * distance)
+            a.uv = a.uv[::-1].copy()
+            _bend_start(a, middle, BLEND_GAPS * distance)
+            a.uv = a.uv[::-1].copy()
         if a.ids[-1] != b.ids[0]:
             raise BoundaryError("edges %d and %d do not share their vertex" % (a.edge, b.edge))
 
