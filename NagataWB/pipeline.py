@@ -421,8 +421,13 @@ class _Plan:
         self.profile_edges = {ei for ext in self.extrusions.values() for ei in ext["profiles"]}
         self.sweep_edges = {ei for ext in self.extrusions.values() for ei in ext["generators"]}
         self.profiles = {}       # (face, refinement) -> {profile edge: its spacing profile}
+        # zero-area faces beside real ones (CAD debris): the mesher leaves them out, and
+        # they ask nothing of their edges (a size map of no points, no curvature)
+        from NagataWB.cadinput import cad
+        self.zero_area = set(cad.zero_area_faces(shape))
         self.size_maps = {fi: None for fi, info in enumerate(infos, start=1)
-                          if info.surface is None and fi not in self.extrusions}
+                          if info.surface is None and fi not in self.extrusions
+                          and fi not in self.zero_area}
         self.unstructured |= set(self.size_maps)
         self.patch_errors = {}   # free-form face -> (patch centres, worst tolerance ratio per patch)
         self.refinement = {i: 1.0 for i in self.sizings}
@@ -542,7 +547,7 @@ class _Plan:
             ext = self.extrusions.get(fi)
             for ei in self.face_edges[fi]:
                 pts = self.edge_samples.get(ei)
-                if pts is None:
+                if pts is None or fi in self.zero_area:
                     continue
                 if ext is not None:
                     n = 1 if ei in ext["generators"] else self._profile_request(fi, ei)

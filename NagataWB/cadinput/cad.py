@@ -82,17 +82,24 @@ def read_shape(path):
     return shape
 
 
-def check_faces(shape, what):
-    """Raise InputError (prefixed with `what`, the file or "shape") for faces no contact
-    surface can be made of: faces of zero area (their normal is undefined everywhere) and
-    faces shared by two solids or shells (an inner wall between bodies: its edges have
-    three or more faces and no side of it is the contact side)."""
-    faces = shape.Faces
+def zero_area_faces(shape):
+    """FaceN of the faces of zero area (CAD debris: no surface to put patches on, their
+    normal undefined everywhere; a face a STEP writer broke has its v range 0 to 0)."""
     size = shape.BoundBox.DiagonalLength or 1.0
-    flat = [i for i, f in enumerate(faces, start=1) if not f.Area > 1e-14 * size * size]
-    if flat:
-        raise InputError(f"{what}: face(s) {_numbers(flat)} of zero area (no normal defined); "
-                         "remove them from the model")
+    return [i for i, f in enumerate(shape.Faces, start=1) if not f.Area > 1e-14 * size * size]
+
+
+def check_faces(shape, what):
+    """Raise InputError (prefixed with `what`, the file or "shape") for shapes no contact
+    surface can be made of: only faces of zero area (a zero-area face beside others is
+    left out and reported, see mesher), or faces shared by two solids or shells (an inner
+    wall between bodies: its edges have three or more faces and no side of it is the
+    contact side)."""
+    faces = shape.Faces
+    flat = zero_area_faces(shape)
+    if len(flat) == len(faces):
+        raise InputError(f"{what}: face(s) {_numbers(flat)} of zero area (no normal defined) "
+                         "and no other face: nothing to put patches on")
     owners = {}
     for shell in shape.Shells:
         for face in shell.Faces:

@@ -51,7 +51,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from NagataWB.cadinput import faceeval
+from NagataWB.cadinput import cad, faceeval
 from NagataWB.meshing import boundary, meshplan
 from NagataWB import childproc
 from NagataWB.errors import InputError, MeshError
@@ -516,6 +516,10 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
         if not face_plans.get(fi, {}).get("quads"):
             routes[fi] = [r for r in routes[fi] if r != "plane-tri"]    # plane is triangles already
     attempts = {fi: [] for fi in routes}
+    for fi in cad.zero_area_faces(shape):
+        # CAD debris beside real faces: nothing to mesh, the face left out and reported
+        routes[fi] = []
+        attempts[fi].append(("area", "the face has zero area (no surface to put patches on)"))
     done = {}
     keys, reused = {}, {}
     if cache is not None:
@@ -1275,6 +1279,12 @@ class _FaceBuilder:
             where = pts[first[np.argmax(repeats)]]
             raise MeshError("mesher: face %d: %d nodes on top of others (one at %s)"
                             % (fi, int((repeats - 1).sum()), np.round(where, 6).tolist()))
+        crowded = _overused_edges(tri, quad)
+        if crowded:
+            # a mesh that lies over itself, each layer the right way round (gmsh refined a
+            # periodic face of gmsh_periodic_u_cst.step to 30 796 triangles, 4 per edge)
+            raise MeshError("mesher: face %d: the mesh overlaps itself (%d mesh edges in more "
+                            "than two elements)" % (fi, crowded))
         allp = self.node_xyz(slice(None))
         tri, tri_uv, quad, quad_uv, flipped, against = _orient(tri, tri_uv, quad, quad_uv, allp, face)
         oriented = len(tri) + len(quad)         # (the repairs below change the count)
@@ -1445,6 +1455,19 @@ def _element_uv(conn, local, uv, pole_mask, surface, face):
         mean = (corner[:, :, axis] * real).sum(axis=1) / np.maximum(real.sum(axis=1), 1)
         corner[:, :, axis] = np.where(poles, mean[:, None], corner[:, :, axis])
     return corner
+
+
+def _overused_edges(tri, quad):
+    """How many mesh edges more than two elements share (the collapsed side of a quad
+    [P, B, C, P] is no edge)."""
+    ends = [np.stack([conn[:, j], conn[:, (j + 1) % conn.shape[1]]], axis=1)
+            for conn in (tri, quad) if len(conn) for j in range(conn.shape[1])]
+    if not ends:
+        return 0
+    ends = np.sort(np.concatenate(ends), axis=1)
+    ends = ends[ends[:, 0] != ends[:, 1]]
+    _, uses = np.unique(ends, axis=0, return_counts=True)
+    return int((uses > 2).sum())
 
 
 def _orient(tri, tri_uv, quad, quad_uv, nodes, face):

@@ -858,3 +858,50 @@ def test_a_face_whose_plan_and_boundary_are_unchanged_keeps_its_mesh():
     assert cache.reused - before == len(shape.Faces) - 1 - len(sides)
     assert len(finer.faces[top].tri) + len(finer.faces[top].quad) > \
         len(first.faces[top].tri) + len(first.faces[top].quad)
+
+
+@pytest.mark.parametrize("gap_share, closes", [(0.02, True), (0.5, False)])
+def test_p_curves_that_miss_their_shared_vertex_are_joined_when_the_gap_is_small(gap_share, closes):
+    """A file's p-curves may miss their shared vertex in (u, v) by their own looser
+    tolerance (0.0004 on a face of gmsh_917_fusee.stp, left unmeshed): a gap small
+    against both sides is closed at its middle with both sides bent to it over a few gaps,
+    a gap like a side's own length is still refused."""
+    from NagataWB.meshing import boundary
+    shape = Part.makeCylinder(5.0, 20.0)
+    index_of = mesher.edge_index(shape)
+    counts = {e: 8 for e in range(1, len(shape.Edges) + 1)}
+    nodes, edge_ids, edge_params = boundary.discretise_edges(shape, counts, index_of)
+    face = next(f for f in shape.Faces if type(f.Surface).__name__ == "Cylinder")
+    loop = boundary.face_loops(face, index_of, edge_ids, edge_params)[0]
+    sides = loop.sides
+    before = [s.uv.copy() for s in sides]
+    a, b = sides[0], sides[1]
+    shortest = min(boundary._uv_length(a), boundary._uv_length(b))
+    offset = np.array([0.6, 0.8]) * gap_share * shortest      # b's p-curve starts off a's end
+    b.uv = b.uv + offset * np.clip(1.0 - np.arange(len(b.uv)) / 2.0, 0.0, 1.0)[:, None]
+    if not closes:
+        with pytest.raises(boundary.BoundaryError, match="do not meet"):
+            boundary._close(sides, face)
+        return
+    boundary._close(sides, face)
+    for k in range(len(sides)):
+        assert np.allclose(sides[k - 1].uv[-1], sides[k].uv[0], atol=1e-12)
+    middle = before[0][-1] + 0.5 * offset
+    assert np.allclose(a.uv[-1], middle) and np.allclose(b.uv[0], middle)
+    stretch = boundary.BLEND_GAPS * np.linalg.norm(offset)
+    along_a = np.linalg.norm(before[0] - before[0][-1], axis=1)
+    assert np.allclose(a.uv[along_a >= stretch], before[0][along_a >= stretch])   # bent only near the gap
+    assert all(np.array_equal(s.uv, u) for s, u in zip(sides[2:], before[2:]))
+
+
+def test_a_mesh_lying_over_itself_is_refused():
+    """Each layer of a doubled mesh can be the right way round (gmsh refined a periodic
+    face to four triangles per edge): an edge of more than two elements refuses it."""
+    square = np.array([[0, 1, 2], [0, 2, 3]])
+    assert mesher._overused_edges(square, np.zeros((0, 4), np.int64)) == 0
+    # two more layers over the square, fans about nodes 4 and 5: its four sides in three
+    fans = [[k, (k + 1) % 4, centre] for centre in (4, 5) for k in range(4)]
+    layered = np.concatenate([square, fans])
+    assert mesher._overused_edges(layered, np.zeros((0, 4), np.int64)) == 4
+    collapsed = np.array([[0, 1, 2, 0], [0, 2, 3, 0]])     # [P, B, C, P] round a pole
+    assert mesher._overused_edges(np.zeros((0, 3), np.int64), collapsed) == 0

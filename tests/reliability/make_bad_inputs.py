@@ -6,8 +6,9 @@
 
 Every entry is a file (or a path that is deliberately missing) plus the outcome a forming
 engineer expects from `nagata convert` on it: "error" (exit 2, one line naming the input
-and the cause, nothing written), "converted" (exit 0) or "converted-or-missed" (exit 0,
-or 1 with the outputs written and the missed faces reported).  docs/reliability.md
+and the cause, nothing written), "converted" (exit 0), "missed" (exit 1, the outputs
+written, the faces named in the entry reported failed with their reason) or
+"converted-or-missed" (exit 0, or 1 with the outputs written and the missed faces reported).  docs/reliability.md
 explains each expectation.  The models are built with FreeCAD's Part API, deterministic
 (fixed seeds), and small so that the whole corpus converts in well under a minute.
 """
@@ -29,7 +30,7 @@ for _lib in ("/usr/lib/freecad-python3/lib", "/usr/lib/freecad/lib"):
 EXPECT = {
     "missing": "error", "directory": "error", "empty": "error", "random_bytes": "error",
     "truncated": "error", "curves_only_iges": "error", "no_faces_brep": "error",
-    "zero_area_face": "error", "box_with_zero_area_face": "error",
+    "zero_area_face": "error", "box_with_zero_area_face": "missed",
     "sliver_face": "converted", "box_with_sliver": "converted-or-missed",
     "open_shell": "converted", "nonmanifold_shell": "error",
     "degenerate_apex": "converted", "degenerate_pole": "converted",
@@ -52,8 +53,10 @@ SHAPE_ENTRIES = frozenset(n for n in NAMES if n not in
 class Entry:
     name: str
     path: str
-    expect: str                     # error | converted | converted-or-missed
-    words: tuple = ()               # lower-case words the error line must contain
+    expect: str                     # error | converted | missed | converted-or-missed
+    words: tuple = ()               # lower-case words the error line (missed: the failed
+                                    # faces' reasons) must contain
+    failed: tuple = ()              # missed: the faces reported failed
     args: tuple = ()                # extra command-line options for this entry
     options: dict = field(default_factory=dict)   # the same as pipeline.Options fields
     shape: object = None            # the Part.Shape written (None for non-shape entries)
@@ -190,8 +193,8 @@ def generate(folder):
     add(Entry("zero_area_face", j("zero_area_face.brep"), "error", ("zero_area_face.brep", "zero area"), shape=shape))
     shape = box_with_zero_area_face()
     shape.exportBrep(j("box_with_zero_area_face.brep"))
-    add(Entry("box_with_zero_area_face", j("box_with_zero_area_face.brep"), "error",
-              ("box_with_zero_area_face.brep", "face(s) 7", "zero area"), shape=shape))
+    add(Entry("box_with_zero_area_face", j("box_with_zero_area_face.brep"), "missed",
+              ("zero area",), failed=(7,), shape=shape))
     shape = sliver_face()
     shape.exportBrep(j("sliver_face.brep"))
     add(Entry("sliver_face", j("sliver_face.brep"), "converted", shape=shape))

@@ -83,13 +83,19 @@ def test_cli(name, corpus, cli_runs):
         # nothing written, not even a hidden temporary
         assert not os.path.exists(out) or _files_under(out) == [], _files_under(out)
         return
-    allowed = (0,) if entry.expect == "converted" else (0, 1)
+    allowed = {"converted": (0,), "missed": (1,)}.get(entry.expect, (0, 1))
     assert proc.returncode in allowed, (proc.returncode, proc.stderr)
     stem = os.path.splitext(os.path.basename(entry.path))[0]
     assert _files_under(out) == sorted([stem + ".nagata.json", stem + ".report.json", stem + ".report.md"])
     report = json.load(open(os.path.join(out, stem + ".report.json")))
     model = json.load(open(os.path.join(out, stem + ".nagata.json")))
     assert report["totals"]["patches"] > 0 and model
+    if entry.expect == "missed":
+        # the rest converted, the faces that cannot be named with their reason
+        assert report["totals"]["failed_faces"] == list(entry.failed), report["totals"]["failed_faces"]
+        reasons = " ".join(f.get("reason", "") for f in report["faces"] if f["index"] in entry.failed)
+        for word in entry.words:
+            assert word in reasons, (word, reasons)
     if proc.returncode == 1:
         assert len(err) == 1 and entry.path in err[0] and "tolerance missed" in err[0], err
         assert report["totals"]["status"] == "failed" and report["totals"]["failed_faces"]
