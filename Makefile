@@ -9,8 +9,9 @@ deps:
 demo: deps
 	@scripts/demo
 
+# (the 15 slowest tests listed at the end: where the time goes)
 test: deps
-	$(PY) -m pytest -q tests
+	$(PY) -m pytest -q --durations=15 tests
 
 # the fast part: the numpy core and the tests not marked slow (a few minutes)
 quick: deps

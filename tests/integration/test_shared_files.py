@@ -4,7 +4,7 @@ it, checked as an independent evaluator would from the native JSON and the file 
 (tests/modelcheck.py):
 
 - exit 0, or 1 with the faces that miss named; never a refusal or a crash of a readable
-  file; a report row for every face of the file;
+  file; a report row for every face of the file, and every face meshed;
 - the faces are covered: the patches' total area is the CAD faces' (COVER_RTOL), and no
   face reported ok is off its CAD face's area by more than FACE_AREA_RTOL (a Nagata curve
   between the tilted normals of a smooth CAD edge drifts along the surface, moving area
@@ -146,6 +146,10 @@ def test_shared_file_converts_and_checks(name, tmp_path):
         # every failed face says why; one that meets the tolerance was not meshed or measured
         assert f.get("reason"), ("face %d failed without a reason" % i, f)
         assert missed or f["reason"].startswith(("not meshed", "not verified")), (i, f)
+    # every face of these files has area and a route that meshes it (two faces of the fusee
+    # whose p-curves miss their vertex by 7e-6 and 4e-4 were once left out)
+    unmeshed = {i: faces[i]["reason"][:300] for i in failed if faces[i]["reason"].startswith("not meshed")}
+    assert unmeshed == {}, unmeshed
 
     skip_area = PCURVE_AREA.get(name, set())
     meshed = [i for i, f in faces.items()

@@ -272,8 +272,9 @@ def test_killed_while_writing_leaves_only_complete_files(samples, tmp_path):
     visible_counts = []
     for k, delay in enumerate((0.0, 0.05, 0.15, 0.3, 0.6)):
         out = str(tmp_path / ("out%d" % k))
+        # (its worker crash-log folder, which a SIGKILL leaves too, under tmp_path)
         p = subprocess.Popen([PY, NAGATA, "convert", *args, "-o", out], stdout=subprocess.DEVNULL,
-                             stderr=subprocess.DEVNULL)
+                             stderr=subprocess.DEVNULL, env=dict(os.environ, TMPDIR=str(tmp_path)))
         # wait for the writing phase: the first temporary folder or file in OUT
         deadline = time.time() + 120
         while time.time() < deadline and p.poll() is None:
