@@ -111,6 +111,19 @@ class FaceReference:
             self._memory = None
         else:
             self.grid_xyz = np.array([tuple(self.surface.value(u, v)) for u, v in self.grid_uv])
+            # no start on a pole or apex row here either: Gauss-Newton stops at once there,
+            # and a point beside a revolved nose took the tip for its foot (0.285 mm and
+            # 62 deg "errors" of patches within 0.002 mm of the face)
+            area = np.empty(len(self.grid_uv))
+            for k, (u, v) in enumerate(self.grid_uv):
+                try:
+                    area[k] = self.surface.getDN(u, v, 1, 0).cross(self.surface.getDN(u, v, 0, 1)).Length
+                except Exception:      # (OCC refusing a derivative there)
+                    area[k] = 0.0
+            scale = float(np.median(area))
+            regular = area > bspline.DEGENERATE_RTOL * (scale if scale > 0 else float(area.max(initial=0.0)))
+            if regular.any():
+                self.grid_uv, self.grid_xyz = self.grid_uv[regular], self.grid_xyz[regular]
 
     def _values(self, uv):
         """Surface points at parameters uv (K, 2)."""
@@ -164,7 +177,7 @@ class FaceReference:
     def project(self, p, u, v):
         """Foot point parameters of p near (u, v), kept inside the parameter box."""
         S = self.surface
-        u0, u1, v0, v1 = self.box
+        u0, u1, v0, v1 = self._free_box()
         for _ in range(self.ITERATIONS):
             x = S.value(u, v)
             su = S.getDN(u, v, 1, 0)
@@ -172,6 +185,10 @@ class FaceReference:
             r = self.Vector(*p) - x
             a11, a12, a22 = su.dot(su), su.dot(sv), sv.dot(sv)
             b1, b2 = su.dot(r), sv.dot(r)
+            # (a trace of damping, as on the numpy path: on a pole row S_u = 0, the step in
+            # v still exists)
+            damping = 1e-12 * (a11 + a22)
+            a11, a22 = a11 + damping, a22 + damping
             det = a11 * a22 - a12 * a12
             if not det > 0:
                 break
@@ -182,6 +199,26 @@ class FaceReference:
             if abs(du) <= 1e-12 * (1.0 + abs(u)) and abs(dv) <= 1e-12 * (1.0 + abs(v)):
                 break
         return u, v
+
+    def _free_box(self):
+        """The parameter box without its bounds in a periodic direction the face spans
+        over a whole period (its seam is no boundary: a point just before the seam whose
+        nearest start lies just after it must cross; clamped there, a revolved nose's
+        seam patches measured 3.1 deg and 0.012 mm off a face they lie on)."""
+        if getattr(self, "_free", None) is None:
+            u0, u1, v0, v1 = self.box
+            S = self.surface
+            for axis, periodic, period in ((0, S.isUPeriodic, S.UPeriod), (1, S.isVPeriodic, S.VPeriod)):
+                try:
+                    spans = periodic() and (u1 - u0 if axis == 0 else v1 - v0) >= period() * (1.0 - 1e-12)
+                except Exception:      # (a surface that cannot say)
+                    spans = False
+                if spans and axis == 0:
+                    u0, u1 = -np.inf, np.inf
+                elif spans:
+                    v0, v1 = -np.inf, np.inf
+            self._free = (u0, u1, v0, v1)
+        return self._free
 
     def project_many(self, pts, u, v, first):
         """Gauss-Newton feet of points (P, 3) from (u, v) (numpy path), with the surface

@@ -411,3 +411,26 @@ def test_a_node_normal_against_all_its_neighbours_is_taken_from_inside():
     assert turned_node_normals(face, ids, uv, normals, (np.zeros((0, 3), int), quad)) == 2
     assert np.allclose(normals, right, atol=1e-4)
     assert turned_node_normals(face, ids, uv, normals, (np.zeros((0, 3), int), quad)) == 0
+
+
+def test_freecad_path_crosses_the_seam_and_starts_off_the_tip():
+    """A revolved nose (models.bullet('ogive'): a SurfaceOfRevolution, FreeCAD's path):
+    points just before the seam whose nearest start lies just after it, and points
+    beside the tip whose nearest start is on the pole row, get their exact distance.
+    (Clamped at the seam, patches lying on the face measured 3.1 deg and 0.012 mm; stopped
+    on the pole row, 62 deg and 0.285 mm, the tip taken for the foot.)"""
+    from NagataWB import models
+    face = next(f for f in models.bullet("ogive").Faces if type(f.Surface).__name__ == "SurfaceOfRevolution")
+    ref = FaceReference(face)
+    assert not ref.vectorised
+    u0, u1, v0, v1 = face.ParameterRange
+    rng = np.random.default_rng(12)
+    seam_u = np.concatenate([rng.uniform(u1 - 0.05, u1, 20), rng.uniform(u0, u0 + 0.05, 20)])
+    tip_v = rng.uniform(v1 - 0.04 * (v1 - v0), v1 - 0.015 * (v1 - v0), 40)
+    uv = np.concatenate([np.stack([seam_u, rng.uniform(v0, 0.1 * v1, 40)], axis=1),
+                         np.stack([rng.uniform(u0, u1, 40), tip_v], axis=1)])
+    offset = rng.choice([-0.003, 0.003], len(uv))
+    x = np.array([tuple(face.valueAt(a, b) + face.normalAt(a, b) * float(o))
+                  for (a, b), o in zip(uv, offset)])
+    d, _, _ = ref.deviation(x[:, None, :], np.zeros((len(x), 1, 3)))
+    assert np.abs(d[:, 0] - offset).max() <= 1e-7
