@@ -907,10 +907,22 @@ class _Plan:
         asm = assemble.Assembly(nodes, self.size)
         for fi, info, face, ids, uv, tri, quad in asm_faces:
             normals = assemble.face_node_normals(face, info, nodes[ids], uv)
+            apex = set()
             if info.surface is None:
                 # (recognised surfaces give their own normals, defined everywhere they are)
                 self.turned_normals += assemble.turned_node_normals(face, ids, uv, normals, (tri, quad))
-            asm.add_face(fi, ids, normals, tri, quad, info.surface)
+                poles = mesh.faces[fi].pole_nodes
+                if len(poles):
+                    # a nose: a pole without a tangent plane (wing_fuselage's, 97 deg off);
+                    # its elements become collapsed quads [P, B, C, P], so that each ruling
+                    # keeps its own normal at P (one normal per patch there missed by half
+                    # the patch's turn about the axis: 18 deg at a 0.05 mm ring)
+                    apex = assemble.apex_poles(face, ids, uv, normals, (tri, quad), poles)
+                    if apex:
+                        at_apex = np.zeros(int(ids.max()) + 1, bool)
+                        at_apex[sorted(apex)] = True
+                        tri, quad = _collapse_corners(tri, quad, at_apex)
+            asm.add_face(fi, ids, normals, tri, quad, info.surface, apex_nodes=apex)
             if fi in self.cusps and len(quad):
                 # the side across a collapsed cusp element is straight: its c would be the
                 # only first-order term of the normal along the collapsed side (see

@@ -7,7 +7,10 @@ Rules, in the order they are applied:
   (u, v)); the normal points to the side the face's orientation gives (out of the
   material for solids), or the other way with `flip`;
 - at a cone apex the normal is undefined: each patch takes the normal of the generator
-  through its own centroid (so no zero vector and no NaN);
+  through its own centroid (so no zero vector and no NaN); at a free-form face's pole
+  that is a point (apex_poles: a nose where a revolved profile meets its axis at an
+  angle), each patch takes the mean of its other corners' normals there, a collapsed
+  quad [P, B, C, P] those of B and C;
 - along a CAD edge whose two faces meet tangentially (normals closer than
   `smooth_deg`), both faces take the average normal, so they build one edge curve;
 - along a sharp CAD edge the mesh edges use the tangent-based c from the exact CAD
@@ -80,6 +83,99 @@ def _normal_near(face, u, v):
         except Exception:
             continue
     raise ValueError("no normal at or near (%g, %g) of the face" % (u, v))
+
+
+# a pole of a free-form face is a point (no tangent plane) when the normals round it
+# spread by more than APEX_SPREAD_DEG from their mean and a quarter of the way in they
+# still spread by more than APEX_KEEP of that (a smooth pole's spread shrinks with the
+# distance to it: a quarter of it there)
+APEX_SPREAD_DEG = 10.0
+APEX_KEEP = 0.6
+
+
+def apex_poles(face, ids, uv, normals, elements, poles):
+    """The pole nodes (among `poles`, node ids) of a free-form face where the surface has
+    no normal of its own; ids (n,), uv (n, 2), normals (n, 3) the face's nodes in that
+    order, elements its tri and quad connectivity.  The normals of the nodes round a pole
+    are compared with those a quarter of the way from the pole to each of them, on the
+    face's own (u, v) (towards the nearest point of the pole's degenerate edge)."""
+    ids = np.asarray(ids, np.int64)
+    if not len(poles) or not len(ids):
+        return set()
+    order = np.argsort(ids)
+    lines = []                                     # the degenerate edges' p-curves in (u, v)
+    for e in face.Edges:
+        if e.Degenerated:
+            try:
+                pc = face.curveOnSurface(e)
+            except Exception:
+                continue
+            if pc is None:
+                continue
+            a, b = pc[0].value(pc[1]), pc[0].value(pc[2])
+            lines.append((np.array([a.x, a.y]), np.array([b.x, b.y])))
+    out = set()
+    known = set(ids.tolist())
+    for p in np.asarray(poles, np.int64).tolist():
+        ring = set()
+        for conn in elements:
+            conn = np.asarray(conn, np.int64)
+            if len(conn):
+                ring.update(conn[(conn == p).any(axis=1)].ravel().tolist())
+        ring.discard(p)
+        ring = np.array(sorted(ring & known), np.int64)
+        if len(ring) < 3 or not lines:
+            continue
+        rows = order[np.searchsorted(ids[order], ring)]
+        spread = _spread_deg(normals[rows])
+        if spread <= APEX_SPREAD_DEG:
+            continue
+        # each ring node's nearest point on a pole line, then a quarter of the way in
+        near = []
+        for q in uv[rows]:
+            best = None
+            for a, b in lines:
+                d = b - a
+                t = 0.0 if not d.dot(d) > 0 else float(np.clip((q - a).dot(d) / d.dot(d), 0.0, 1.0))
+                foot = a + t * d
+                if best is None or np.linalg.norm(q - foot) < np.linalg.norm(q - best):
+                    best = foot
+            near.append(best + 0.25 * (q - best))
+        try:
+            inner = np.array([tuple(face.normalAt(float(u), float(v))) for u, v in near])
+        except Exception:
+            continue
+        if _spread_deg(inner) > APEX_KEEP * spread:
+            out.add(p)
+    return out
+
+
+def _spread_deg(normals):
+    """Largest angle (degrees) of unit normals from their mean direction."""
+    mean = _unit(np.asarray(normals, float).sum(axis=0))
+    return float(np.degrees(np.arccos(np.clip(np.asarray(normals) @ mean, -1.0, 1.0))).max())
+
+
+def _apex_pole_normals(conn, normals, at_apex):
+    """Corner normals at free-form apex poles (at_apex (E, k) per corner): a collapsed
+    quad [P, B, C, P] takes B's normal at its first P and C's at its last (each ruling
+    its own, as on a cone); any other element the mean of its corners off the apex."""
+    out = normals.copy()
+    k = conn.shape[1]
+    off = ~at_apex
+    mean = _unit((normals * off[..., None]).sum(axis=1))
+    for j in range(k):
+        fix = at_apex[:, j]
+        if not fix.any():
+            continue
+        out[fix, j] = mean[fix]
+        if k == 4:
+            nxt, prv = (j + 1) % k, (j - 1) % k
+            collapsed = fix & (conn[:, j] == conn[:, nxt if j == 3 else prv])
+            side = nxt if j == 0 else prv
+            ok = collapsed & off[:, side]
+            out[ok, j] = normals[ok, side]
+    return out
 
 
 def turned_node_normals(face, ids, uv, normals, elements):
@@ -385,16 +481,18 @@ class Assembly:
         self.edge_tangents = {}  # (a, b) with a < b -> (t_a, t_b) for mesh edges on sharp CAD edges
         self.straight_edges = set()   # (a, b) with a < b: mesh edges with c = 0
 
-    def add_face(self, face_index, node_ids, normals, tri, quad, surface=None):
+    def add_face(self, face_index, node_ids, normals, tri, quad, surface=None, apex_nodes=()):
         """node_ids (n,) the face's nodes, normals (n, 3) its oriented normals there;
-        tri (T, 3) / quad (Q, 4) counter-clockwise about those normals."""
+        tri (T, 3) / quad (Q, 4) counter-clockwise about those normals; apex_nodes: the
+        free-form face's poles without a normal (apex_poles)."""
         order = np.argsort(node_ids)
         self.faces[int(face_index)] = {
             "ids": np.asarray(node_ids, np.int64)[order],
             "normals": np.asarray(normals, float)[order],
             "tri": np.asarray(tri, np.int64).reshape(-1, 3),
             "quad": np.asarray(quad, np.int64).reshape(-1, 4),
-            "surface": surface}
+            "surface": surface,
+            "apex": np.array(sorted(apex_nodes), np.int64)}
 
     def _rows(self, face, node_ids):
         f = self.faces[face]
@@ -438,6 +536,8 @@ class Assembly:
     def corner_normals(self, face, conn):
         f = self.faces[face]
         normals = f["normals"][self._rows(face, conn.ravel())].reshape(conn.shape + (3,))
+        if len(f["apex"]):
+            return _apex_pole_normals(conn, normals, np.isin(conn, f["apex"]))
         return _apex_fix(f["surface"], self.nodes, conn, normals, self.size)
 
     def build(self, source="", tolerance=None, faces=None, flip=False):

@@ -241,3 +241,36 @@ def test_models_are_what_their_docstrings_say():
         assert s.ShapeType == "Compound" and not s.Shells and len(s.Faces) == 5
     assert math.isclose(sum(f.Area for f in models.loose_faces_sewable().Faces),
                         models.chamfered_cylinder().Area, rel_tol=1e-9)
+
+
+def _pole_fan(face, pole_v, ring_v, count=8):
+    """A fan of `count` triangles round a face's pole at v = pole_v, its ring at
+    v = ring_v: (ids, uv, normals, tri) as the pipeline hands them to apex_poles (node 0
+    the pole, its normal OCC's limit from inside the face)."""
+    from NagataWB.patches import assemble
+    u0, u1, _, _ = face.ParameterRange
+    us = np.linspace(u0, u1, count, endpoint=False)
+    uv = np.array([(0.5 * (u0 + u1), pole_v)] + [(u, ring_v) for u in us])
+    normals = np.array([assemble._normal_near(face, u, v) for u, v in uv])
+    tri = np.array([[0, 1 + k, 1 + (k + 1) % count] for k in range(count)])
+    return np.arange(len(uv)), uv, normals, tri
+
+
+def test_a_revolved_nose_is_an_apex_and_a_sphere_s_pole_is_not():
+    """A pole of a free-form face is a point of its own (an apex: wing_fuselage's nose,
+    97 deg off) when its ring of normals keeps its spread closer in; a smooth pole's
+    spread shrinks with the distance (a B-spline sphere's, as Rhino writes them)."""
+    from NagataWB.patches import assemble
+    nose = next(f for f in models.bullet("ogive").Faces if type(f.Surface).__name__ == "SurfaceOfRevolution")
+    sphere = models.bspline_sphere().Faces[0]
+    cases = []
+    _, _, v0, v1 = nose.ParameterRange
+    cases.append((nose, v1, v1 - 0.02 * (v1 - v0), {0}))
+    _, _, w0, w1 = sphere.ParameterRange
+    for pole, step in ((w0, 0.15), (w1, -0.15)):     # rings 27 deg from the poles (the nose: 32)
+        cases.append((sphere, pole, pole + step * (w1 - w0), set()))
+    for face, pole_v, ring_v, expect in cases:
+        ids, uv, normals, tri = _pole_fan(face, pole_v, ring_v)
+        assert assemble._spread_deg(normals[1:]) > assemble.APEX_SPREAD_DEG     # both rings spread
+        found = assemble.apex_poles(face, ids, uv, normals, (tri, np.zeros((0, 4), np.int64)), [0])
+        assert found == expect, (type(face.Surface).__name__, pole_v)
