@@ -748,8 +748,10 @@ class FoldedMesh(MeshError):
 # when no route gives a mesh without folded elements, the one with the fewest is taken if
 # they are at most this share of its elements (see _keep_folded): a face left out is
 # worse than one that misses where a few elements fold (1 to 9 of thousands on cylinders
-# of gmsh's SampleCrankshaft4A.stp whose p-curves do not meet)
-FOLD_CANDIDATE_SHARE = 0.02
+# of gmsh's SampleCrankshaft4A.stp whose p-curves do not meet; 19 of 771, 2.5 %, on a
+# B-spline plane of gmsh_917_fusee.stp whose edges lie off it, OCC's triangulation
+# losing boundary segments there)
+FOLD_CANDIDATE_SHARE = 0.05
 
 
 def _keep_folded(candidates, fi, exc, route):
