@@ -583,6 +583,12 @@ class _Plan:
                 # on a plane too, and half as many)
                 face_plans[fi] = {"quads": self.options.elements != "tri", "structured": False,
                                   "size": None, "grading": PLANE_GRADING}
+            if info.kind == "plane" and type(self.faces[fi - 1].Surface).__name__ != "Plane":
+                # a B-spline (or other) surface recognised as a plane: the mesher may lay it
+                # out in the plane itself, by its boundary nodes alone (its p-curves can lie
+                # off its edges: a face of gmsh_917_fusee.stp folded on every other route)
+                from NagataWB.meshing import mesher
+                face_plans[fi]["flat"] = mesher.flat_frame(info.surface.point, info.surface.n)
         for ei, n in self.count_floor.items():
             requests[ei] = max(requests.get(ei, 1), n)
         for ei, n in self.sharp_requests.items():

@@ -104,11 +104,12 @@ class BoundaryError(ValueError):
     """A face's boundary cannot be laid out in its parameter plane."""
 
 
-def face_loops(face, index_of, edge_ids, edge_params):
+def face_loops(face, index_of, edge_ids, edge_params, check_uv=True):
     """The face's wires (outer first) as Loops of global nodes with their (u, v) from the
     edges' curves on the face (p-curves: a seam's two uses get their two u, a pole its
     segment of the parameter plane).  Raises BoundaryError when a wire does not close in
-    (u, v) or OCC gives no p-curve."""
+    (u, v) or OCC gives no p-curve; check_uv=False: only its nodes must close (for a
+    caller that lays the loops out by their 3D nodes, mesher's flat route)."""
     outer = face.OuterWire
     wires = [outer] + [w for w in face.Wires if not w.isSame(outer)]
     loops = []
@@ -133,7 +134,7 @@ def face_loops(face, index_of, edge_ids, edge_params):
             if e.Orientation == "Reversed":
                 ids, uv = ids[::-1], uv[::-1]
             sides.append(Side(ei, ids.copy(), uv, bool(e.Degenerated)))
-        _close(sides, face)
+        _close(sides, face, check_uv)
         loops.append(Loop(sides))
     _same_period(loops, face)
     return loops
@@ -174,7 +175,7 @@ def _bend_start(side, target, stretch):
     side.uv = side.uv + weight[:, None] * (target - side.uv[0])[None, :]
 
 
-def _close(sides, face):
+def _close(sides, face, check_uv=True):
     """Check that consecutive sides meet in (u, v), shifting whole periods where a
     periodic surface's p-curves disagree by one and closing gaps small against both sides."""
     s = face.Surface
@@ -190,7 +191,7 @@ def _close(sides, face):
     for k in range(len(sides)):
         a, b = sides[k - 1], sides[k]
         gap = np.abs(a.uv[-1] - b.uv[0]).max()
-        if gap > 1e-5 * scale:
+        if gap > 1e-5 * scale and check_uv:
             # p-curves written to a looser tolerance than their shared vertex (0.0004 on a
             # 0.02-long side of a face of gmsh_917_fusee.stp, which was left unmeshed): a
             # gap small against both sides is closed at its middle, each side bent

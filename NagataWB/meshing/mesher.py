@@ -9,7 +9,9 @@ face_plans  {face (1-based FaceN of shape.Faces): {"structured": bool, "quads": 
              "size_map": optional [[x, y, z, h], ...] target sizes at points on the face
              (free-form faces sized by curvature; gmsh interpolates them),
              "counts": optional (n0, n1) minimum counts per direction of a structured face,
-             directions as in face_topology()}}
+             directions as in face_topology(),
+             "flat": optional flat_frame() of the plane a non-plane surface was
+             recognised as (the flat route)}}
 edge_counts {edge (1-based EdgeN of shape.Edges): minimum number of elements}
 
 The counts are reconciled with meshplan.plan_edge_counts (shared edges get one count,
@@ -22,6 +24,9 @@ down.  Each face goes down a chain of routes until one gives a valid mesh:
             seams and poles are sides of the parameter rectangle, no splitting needed
     occ     gmsh meshes the CAD face itself (its metric), the edge counts transfinite
     occ-alt the same with another gmsh algorithm (Delaunay, then MeshAdapt)
+    flat    a recognised plane whose surface is not OCC's plane (face_plans "flat": a
+            frame of the plane): gmsh meshes its boundary nodes laid out in the plane
+            itself, inner nodes on it; its loops need no p-curve that meets
     plane   gmsh meshes the face's boundary nodes in its scaled (u, v) plane, mapped back
             by the exact surface (robust where gmsh's OCC import of the face fails);
             graded planes start here (their parameter plane is the plane itself)
@@ -496,6 +501,16 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
         except Exception as exc:              # OCC refusing a p-curve
             loop_error[fi] = "OCC: %s" % (str(exc).strip() or type(exc).__name__)
 
+    # recognised planes whose surface is not OCC's plane (a B-spline, its p-curves maybe
+    # off its edges): their loops by nodes alone, for the flat route in the plane itself
+    flat_loops = {}
+    for fi, fp in face_plans.items():
+        if fp.get("flat") is not None:
+            try:
+                flat_loops[fi] = boundary.face_loops(build.faces[fi - 1], index_of, edge_ids,
+                                                     edge_params, check_uv=False)
+            except Exception:         # (a wire OCC cannot order, no p-curve)
+                pass
     # faces with cusp corners: a sliver in the corner is the geometry's, not a route's
     cusp_faces = {fi for fi, _, _, _ in cusps}
     routes = {}
@@ -513,6 +528,11 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             chain = ("plane", "plane-tri", "occ", "occ-alt", "occ-tri")
         routes[fi] = [r for r in chain
                       if not (r in ("grid", "plane", "plane-tri", "occ-tri") and fi in loop_error)]
+        if fi in flat_loops:
+            # before the parameter plane's routes (after gmsh's own, which follow the CAD face)
+            at = next((k for k, r in enumerate(routes[fi]) if r in ("plane", "plane-tri", "occ-tri")),
+                      len(routes[fi]))
+            routes[fi].insert(at, "flat")
         if not face_plans.get(fi, {}).get("quads"):
             routes[fi] = [r for r in routes[fi] if r != "plane-tri"]    # plane is triangles already
     attempts = {fi: [] for fi in routes}
@@ -592,7 +612,8 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                 else:
                     alg = int(algorithm)
                 try:
-                    jobs[fi] = (route, build.job(fi, route, alg, fp, counts, edge_ids, loops.get(fi)))
+                    jobs[fi] = (route, build.job(fi, route, alg, fp, counts, edge_ids,
+                                                 flat_loops[fi] if route == "flat" else loops.get(fi)))
                 except Exception as exc:   # (a wire with no segments crashed here)
                     attempts[fi].append((route, _internal(exc)))
                     routes[fi].pop(0)
@@ -611,7 +632,9 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                 named = route if route != "occ-alt" else "occ-alt%d" % job["algorithm"]
                 if ok:
                     try:
-                        if route.startswith("plane"):
+                        if route == "flat":
+                            fm = build.from_plane(fi, data, flat_loops[fi], job, face_plans.get(fi, {}))
+                        elif route.startswith("plane"):
                             fm = build.from_plane(fi, data, loops[fi], job, face_plans.get(fi, {}))
                         else:
                             fm = build.from_occ(fi, data, edge_ids, face_plans.get(fi, {}))
@@ -619,7 +642,8 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                         if fi not in cusp_faces:
                             # (a graded plan is a plane's: pipeline.mesh_plan)
                             build.check_slivers(fi, fm, candidates,
-                                                plane=bool(face_plans.get(fi, {}).get("grading")))
+                                                plane=bool(face_plans.get(fi, {}).get("grading")
+                                                           or face_plans.get(fi, {}).get("flat")))
                         done[fi] = fm
                         continue
                     except MeshError as exc:
@@ -1012,14 +1036,19 @@ class _FaceBuilder:
             job["brep"] = "face_%d.brep" % fi
             job["curves"] = curves
             return job
-        su, sv = boundary.metric_scales(face, np.concatenate([lp.uv() for lp in loops]))
+        flat = fp.get("flat") if route == "flat" else None
+        if flat is None:
+            su, sv = boundary.metric_scales(face, np.concatenate([lp.uv() for lp in loops]))
+        else:
+            su = sv = 1.0
+            job["flat"] = flat
         job["scales"] = [su, sv]
         pts, spacing = [], []
         for lp in loops:
-            uv = lp.uv()
-            xy = uv * np.array([su, sv])
             ids = lp.ids()
             xyz = self.node_xyz(ids)
+            # (a plane's own coordinates of its boundary nodes: no p-curve needed)
+            xy = _flat_xy(xyz, flat) if flat is not None else lp.uv() * np.array([su, sv])
             seg3 = np.linalg.norm(np.roll(xyz, -1, axis=0) - xyz, axis=1)
             seg2 = np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1)
             seg = np.where(seg3 > 1e-12 * self.scale, seg3, seg2)
@@ -1148,8 +1177,13 @@ class _FaceBuilder:
         nb = len(bids)
         if len(xy) < nb:
             raise MeshError("mesher: face %d: the plane mesh lost boundary points" % fi)
-        inner_uv = uv[nb:]
-        xyz = faceeval.values(face, inner_uv)
+        if job.get("flat") is not None:
+            # the recognised plane itself: inner nodes on it, every node's (u, v) the
+            # face's own at its foot (OCC's projection)
+            xyz = _flat_xyz(xy[nb:], job["flat"])
+            uv = _face_parameters(face, np.concatenate([self.node_xyz(bids), xyz]))
+        else:
+            xyz = faceeval.values(face, uv[nb:])
         _check_stretch(fi, np.concatenate([self.node_xyz(bids), xyz]), xy, data["tri"], data["quad"])
         gid = np.concatenate([bids, self._new_nodes(xyz)])
         tri, quad = gid[data["tri"]], gid[data["quad"]]
@@ -1457,6 +1491,36 @@ def _element_uv(conn, local, uv, pole_mask, surface, face):
         mean = (corner[:, :, axis] * real).sum(axis=1) / np.maximum(real.sum(axis=1), 1)
         corner[:, :, axis] = np.where(poles, mean[:, None], corner[:, :, axis])
     return corner
+
+
+def flat_frame(origin, normal):
+    """{"origin", "e1", "e2"}: an orthonormal frame of the plane through origin."""
+    n = np.asarray(normal, float)
+    n = n / np.linalg.norm(n)
+    a = np.array([1.0, 0.0, 0.0]) if abs(n[0]) < 0.9 else np.array([0.0, 1.0, 0.0])
+    e1 = np.cross(n, a)
+    e1 /= np.linalg.norm(e1)
+    return {"origin": [float(c) for c in origin], "e1": e1.tolist(), "e2": np.cross(n, e1).tolist()}
+
+
+def _flat_xy(xyz, frame):
+    d = np.asarray(xyz, float) - np.asarray(frame["origin"])
+    return np.stack([d @ np.asarray(frame["e1"]), d @ np.asarray(frame["e2"])], axis=1)
+
+
+def _flat_xyz(xy, frame):
+    xy = np.asarray(xy, float).reshape(-1, 2)
+    return (np.asarray(frame["origin"])[None] + xy[:, :1] * np.asarray(frame["e1"])[None]
+            + xy[:, 1:] * np.asarray(frame["e2"])[None])
+
+
+def _face_parameters(face, xyz):
+    """(u, v) of the face's surface at the foot of each point (OCC's projection)."""
+    import FreeCAD
+    out = np.empty((len(xyz), 2))
+    for k, p in enumerate(np.asarray(xyz, float)):
+        out[k] = face.Surface.parameter(FreeCAD.Vector(*p))
+    return out
 
 
 def _overused_edges(tri, quad):

@@ -905,3 +905,30 @@ def test_a_mesh_lying_over_itself_is_refused():
     assert mesher._overused_edges(layered, np.zeros((0, 4), np.int64)) == 4
     collapsed = np.array([[0, 1, 2, 0], [0, 2, 3, 0]])     # [P, B, C, P] round a pole
     assert mesher._overused_edges(np.zeros((0, 3), np.int64), collapsed) == 0
+
+
+def test_a_bspline_plane_whose_p_curves_miss_its_edges_is_laid_out_in_the_plane():
+    """Face 74 of gmsh_917_fusee.stp: a B-spline the pipeline recognises as a plane, its
+    CAD edges up to 0.005 off it and its p-curves up to 4e-4 off their vertices, folded
+    on every gmsh route (by 2 to 5 % of its elements) and lost boundary segments in OCC's
+    triangulation: the flat route meshes it by its boundary nodes in the plane itself."""
+    from NagataWB.cadinput import cad
+    from NagataWB.pipeline import Options, convert
+    face = cad.read_shape(os.path.join(SHARED_CAD, "gmsh_917_fusee.stp")).Faces[73]
+    assert type(face.Surface).__name__ == "BSplineSurface" and len(face.Edges) > 40
+    result = convert(Part.makeCompound([face]), Options())
+    (row,) = result.report["faces"]
+    assert row["type"] == "plane" and row["route"] == "flat", (row["route"], row["route_attempts"])
+    assert row["patches"] > 0
+    import modelcheck
+    # covered: the area its 3D edges bound in their plane (OCC's face.Area follows the
+    # p-curves: 7 558 mm2 against 7 568)
+    outer = face.OuterWire
+    bound = Part.makeFace([outer] + [w for w in face.Wires if not w.isSame(outer)],
+                          "Part::FaceMakerBullseye").Area
+    assert abs(modelcheck.patch_area(result.model, 1) - bound) <= 1e-3 * bound
+    frame = mesher.flat_frame([1.0, 2.0, 3.0], [0.3, -0.4, 0.5])
+    xyz = np.array([[0.5, 1.0, 2.0], [4.0, -1.0, 0.0]])
+    flat = mesher._flat_xyz(mesher._flat_xy(xyz, frame), frame)
+    n = np.cross(frame["e1"], frame["e2"])
+    assert np.allclose(flat - xyz, np.outer((flat - xyz) @ n, n))     # moved along the normal only
