@@ -24,7 +24,7 @@ from NagataWB.cadinput.cad import default_sew_tolerance
 from NagataWB.pipeline import Options, convert
 
 AREA_RTOL = 1e-3        # patch area against the CAD face's area (Nagata at 0.02 % radial)
-ROUTES = {"grid", "occ", "occ-alt", "plane", "plane-tri"}
+ROUTES = {"grid", "occ", "occ-alt5", "occ-alt1", "flat", "plane", "plane-tri", "occ-tri"}
 
 
 @dataclass
@@ -66,9 +66,13 @@ CASES = {
     # the cone's apex on the axis: a grid with collapsed quads at the apex; the base disc
     # had a patch without normal at its circular outline (an ear), repaired in the mesher
     "bullet_cone": Case(closed=True, solid=_self("bullet_cone"), marks=(pytest.mark.slow,)),
-    "bullet_ogive": Case(closed=True, solid=_self("bullet_ogive"), **_slow(
-        "SurfaceOfRevolution nose; with refine_passes=0 255 s, 250 s of it verifying 3322 "
-        "triangles, and the base plane reported at 180 deg normal error")),
+    # the nose, a SurfaceOfRevolution meeting its axis at an angle: an apex of a free-form
+    # face (collapsed quads at the tip, assemble.apex_poles); a free mesh has too few
+    # elements round the tip to meet 0.1 deg there (2.4 deg measured), so the face is
+    # reported failed; everything else is checked (about 95 s; it was 255 s and 72.6 deg,
+    # the tip taken for the foot of points beside it)
+    "bullet_ogive": Case(closed=True, solid=_self("bullet_ogive"), exit_code=1, failed=(3,),
+                         marks=(pytest.mark.slow,)),
     # measured: exit 0, but the sphere tip's patches cover 0.31 % less area than the CAD
     # face (limit 0.1 %), the cone's 0.016 % more: along the tangent edge between them,
     # a circle of latitude, the curves follow the shared normals, i.e. great-circle arcs,
@@ -79,10 +83,11 @@ CASES = {
     "bullet_sphere": Case(closed=True, solid=_self("bullet_sphere"),
                           xfail="sphere tip: patch area 0.31 % short of the CAD face's, the "
                                 "tangent edge's curves being great-circle arcs (see above)"),
-    "bspline_sphere": Case(closed=True, solid=_self("bspline_sphere"), **_slow(
-        "B-spline sphere with two poles, still in pass 4 at 119 s")),
+    # (was still in pass 4 at 119 s; 11 s now)
+    "bspline_sphere": Case(closed=True, solid=_self("bspline_sphere")),
     "bspline_revolution": Case(closed=False, **_slow(
-        "SurfaceOfRevolution face, 44 s verifying pass 1")),
+        "SurfaceOfRevolution face on FreeCAD's evaluation path: 170 s and face 1 reported "
+        "failed (measured with --runxfail, this session)")),
     # a grid graded along the profile, one element along the sweep (was a free mesh
     # verified for about 50 s a pass, over 150 s in all)
     "bspline_extrusion": Case(closed=False),
@@ -104,14 +109,13 @@ CASES = {
 }
 # converted once more with --elements quad: the faces where quads meet a pole or apex
 QUAD_CASES = {
-    "sphere": dict(xfail="--elements quad on a full sphere: the seam edge gets 238 elements "
-                         "(0.13 mm, 806 triangles at auto), gmsh still meshing the face after "
-                         "3 min (/tmp/team/mesher_bugs.md, degenerate-3)",
+    "sphere": dict(xfail="--elements quad on a full sphere: gmsh's routes fail, OCC's "
+                         "triangulation (occ-tri) meshes it with triangles only, 0 quads "
+                         "(72 s; measured with --runxfail)",
                    marks=(pytest.mark.slow, OPT_IN)),
     "hemisphere": {},      # measured: passes (the pole of the grid route, quads and triangles)
-    "bullet_sphere": dict(xfail="--elements quad: the spherical tip's edge gets 896 elements "
-                                "(0.07 mm), gmsh still meshing after 2 min "
-                                "(/tmp/team/mesher_bugs.md, degenerate-3)",
+    "bullet_sphere": dict(xfail="--elements quad: face 2 reported failed (43 s; measured "
+                                "with --runxfail)",
                           marks=(pytest.mark.slow, OPT_IN)),
 }
 
