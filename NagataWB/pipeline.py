@@ -1195,6 +1195,12 @@ class _Plan:
                     # 7.68, 11.58, is frozen as before)
                     if (moved or now < FEWER_MISSES * before) and ratio < past[-2]:
                         stalled = False
+            if len(past) >= 2 and ratio >= past[-2] and \
+                    self._gap_explains(fi, self._boundary_offset_once(fi), self.measured.get(fi, {})):
+                # a miss the file's gap explains that the last refinement did not lower:
+                # finer elements only tilt more against the gap (gmsh_Block.stp's cylinder
+                # 255 went from 722 to 111 523 patches, 1.54 to 1.97 deg)
+                stalled = True
             if may_freeze and (stalled or (len(slow) == 2 and max(slow) < SLOW_ORDER)):
                 # refining did not help, twice (a free mesh's worst element may not improve
                 # in one pass; a node the file puts off its face never does), or helped far
@@ -1251,6 +1257,13 @@ class _Plan:
                 if ei in self.used_counts and type(self.edges[ei - 1].Curve).__name__ != "Line":
                     self.count_floor[ei] = max(self.count_floor.get(ei, 1),
                                                int(math.ceil(self.used_counts[ei] * factor - 1e-9)))
+
+    def _boundary_offset_once(self, fi):
+        """boundary_offset(fi), computed once per face (its edges do not change)."""
+        cache = self.__dict__.setdefault("_offsets", {})
+        if fi not in cache:
+            cache[fi] = self.boundary_offset(fi)
+        return cache[fi]
 
     def boundary_offset(self, fi):
         """Largest distance of the face's CAD edges (their samples) from its surface: a gap
