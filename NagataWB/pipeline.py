@@ -1195,12 +1195,11 @@ class _Plan:
                     # 7.68, 11.58, is frozen as before)
                     if (moved or now < FEWER_MISSES * before) and ratio < past[-2]:
                         stalled = False
-            if self._gap_explains(fi, self._boundary_offset_once(fi), self.measured.get(fi, {})):
-                # a miss the file's gap between the face and its edges explains: finer
-                # elements only tilt more against the gap (gmsh_Block.stp's cylinder 255
-                # went from 722 to 111 523 patches, 1.54 to 1.97 deg; frozen only once a
-                # pass had not lowered it, the crankshaft's B-spline face 113, its edges
-                # 0.218 off, still went to 127 987)
+            if len(past) >= 2 and ratio >= past[-2] and \
+                    self._gap_explains(fi, self._boundary_offset_once(fi), self.measured.get(fi, {})):
+                # a miss the file's gap explains that the last refinement did not lower:
+                # finer elements only tilt more against the gap (gmsh_Block.stp's cylinder
+                # 255 went from 722 to 111 523 patches, 1.54 to 1.97 deg)
                 stalled = True
             if may_freeze and (stalled or (len(slow) == 2 and max(slow) < SLOW_ORDER)):
                 # refining did not help, twice (a free mesh's worst element may not improve
@@ -1338,7 +1337,7 @@ class _Plan:
                 records[-1]["reason"] = ("not verified: the time limit (%g s, --time-limit) ran out "
                                          "before its patches were measured" % self.options.time_limit)
             elif records[-1]["status"] == "failed":
-                offset = self._boundary_offset_once(fi)
+                offset = self.boundary_offset(fi)
                 records[-1]["boundary_offset"] = offset
                 if self._gap_explains(fi, offset, meas):
                     records[-1]["reason"] = (

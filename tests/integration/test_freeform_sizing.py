@@ -297,11 +297,12 @@ def test_a_free_form_face_whose_worst_patch_moves_is_still_refined(moves):
 
 
 @pytest.mark.parametrize("lift", [0.05, 0.0])
-def test_a_face_whose_miss_is_the_file_s_gap_is_not_refined(lift):
+def test_a_face_whose_miss_is_the_file_s_gap_is_frozen_once_refining_does_not_lower_it(lift):
     """_Plan.refine on models.edge_off_face: its edges 0.05 off the surface, the distance
-    error the gap's: frozen at once, as finer elements only tilt more against a gap
-    (gmsh_Block.stp's cylinder: 722 to 111 523 patches, 1.54 to 1.97 deg).  The same
-    figures on the face without a gap, two passes of them, do not freeze it."""
+    error the gap's, and a worst ratio that rose after the first refinement (finer
+    elements tilt more against a gap): frozen after that pass, where refining would go
+    on (gmsh_Block.stp's cylinder: 722 to 111 523 patches, 1.54 to 1.97 deg).  The same
+    figures on the face without a gap do not freeze it."""
     from NagataWB import pipeline
     shape = models.edge_off_face(lift=lift)
     plan = pipeline._Plan(shape, [recognize.recognize(f) for f in shape.Faces], Options(), "gap")
@@ -310,10 +311,9 @@ def test_a_face_whose_miss_is_the_file_s_gap_is_not_refined(lift):
     centres = np.array([tuple(face.valueAt(u0 + (0.2 + 0.15 * k) * (u1 - u0), v0 + 0.5 * (v1 - v0)))
                         for k in range(5)])
     for count, ratio in ((1000, 10.0), (4000, 12.0)):
+        assert 1 not in plan.frozen
         plan.patch_counts[1] = count
         plan.measured[1] = {"max_normal_deg": 0.1 * ratio, "max_distance": 0.05}
         plan.patch_errors[1] = (centres, np.array([ratio, 2.0, 2.0, 0.5, 0.5]))
         plan.refine({1: ratio})
-        assert (1 in plan.frozen) is (lift > 0)
-        if lift > 0:
-            break
+    assert (1 in plan.frozen) is (lift > 0)
