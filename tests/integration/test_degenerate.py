@@ -271,7 +271,7 @@ def test_a_revolved_nose_is_an_apex_and_a_sphere_s_pole_is_not():
     _, _, v0, v1 = nose.ParameterRange
     cases.append((nose, v1, v1 - 0.02 * (v1 - v0), {0}))
     _, _, w0, w1 = sphere.ParameterRange
-    for pole, step in ((w0, 0.15), (w1, -0.15)):     # rings 27 deg from the poles (the nose: 32)
+    for pole, step in ((w0, 0.15), (w1, -0.15)):     # ring normals spread 27 deg (the nose's: 32)
         cases.append((sphere, pole, pole + step * (w1 - w0), set()))
     for face, pole_v, ring_v, expect in cases:
         ids, uv, normals, tri = _pole_fan(face, pole_v, ring_v)
