@@ -154,11 +154,12 @@ def check_outward(model, solid, rng):
     assert out_bad == [] and in_bad == [], (len(out_bad), len(in_bad), len(x))
 
 
-def check_node_normals(model, shape, flipped, samples=40, limit_deg=1e-3):
+def check_node_normals(model, shape, flipped, samples=40, limit_deg=1e-3, face_limits=None):
     """Stored corner normals are the CAD face's normal at the node (OpenCASCADE projects
     the node and gives face.normalAt), on up to `samples` corners per face; flipped: the
-    faces whose patches face the other way.  Corners where OCC has no normal (an apex)
-    are skipped.  Returns the largest angle."""
+    faces whose patches face the other way; face_limits {face: degrees}: a larger limit
+    for those faces.  Corners where OCC has no normal (an apex) are skipped.  Returns the
+    largest angle."""
     import FreeCAD
     from core.surfaces import angle_deg
     worst = 0.0
@@ -182,7 +183,8 @@ def check_node_normals(model, shape, flipped, samples=40, limit_deg=1e-3):
                 if nn.Length < 0.5:
                     continue
                 ang = float(angle_deg(b["normals"][p, k], sign * np.array(tuple(nn))))
-                assert ang < limit_deg, "face %d node %d: stored normal %.3g deg off the CAD " \
+                limit = (face_limits or {}).get(int(index), limit_deg)
+                assert ang < limit, "face %d node %d: stored normal %.3g deg off the CAD " \
                     "normal" % (index, node, ang)
                 worst = max(worst, ang)
     return worst

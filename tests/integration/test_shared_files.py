@@ -13,7 +13,8 @@ it, checked as an independent evaluator would from the native JSON and the file 
 - faces reported ok are within the tolerance on a finer re-measure of a sample of their
   patches; faces reported failed have a reason or measured maxima over the tolerance;
 - watertight (one curve per shared mesh edge, opposite directions), no NaN;
-- stored node normals are the CAD face's (within JOIN_DEG: along a CAD edge whose faces
+- stored node normals are the CAD face's (within JOIN_DEG, and the recognition
+  tolerance more on faces recognised as a surface they are not stored as: along a CAD edge whose faces
   meet within the smooth angle, 0.05 deg at the defaults, both take the mean normal, and
   real files' tangent edges are tangent to a few hundredths of a degree; a node the file
   puts within its tolerance off a face projects a little elsewhere: 0.032 deg on the
@@ -48,6 +49,13 @@ SAMPLE_PATCHES = 40     # patches per ok face re-measured with the finer search
 # (their outer and inner wires measured on the plane); left out of the coverage checks
 PCURVE_AREA = {"gmsh_mesh_T106_V3.step": {4, 8}}
 JOIN_DEG = 0.05 + 1e-3  # the pipeline's smooth angle at the default tolerance
+# a face recognised as an analytic surface it is not stored as (a B-spline plane) takes
+# that surface's normals, which recognition lets differ from the file's by up to
+# sqrt(1e-6) rad (cadinput/recognize.py): 0.0559 deg at a node of a B-spline plane of
+# the fusee
+NATIVE = {"plane": "Plane", "cylinder": "Cylinder", "cone": "Cone", "sphere": "Sphere",
+          "torus": "Toroid"}
+RECOGNISED_DEG = JOIN_DEG + np.degrees(np.sqrt(1e-6))
 
 
 def _convert(path, out):
@@ -160,7 +168,10 @@ def test_shared_file_converts_and_checks(name, tmp_path):
     size = shape.BoundBox.DiagonalLength
     modelcheck.check_watertight(model, size, closed=False)
     flipped = {f["index"] for f in model.faces if f["flipped"]}
-    modelcheck.check_node_normals(model, shape, flipped, samples=10, limit_deg=JOIN_DEG)
+    recognised = {i: RECOGNISED_DEG for i, f in faces.items()
+                  if f["type"] in NATIVE and f.get("source_type") != NATIVE[f["type"]]}
+    modelcheck.check_node_normals(model, shape, flipped, samples=10, limit_deg=JOIN_DEG,
+                                  face_limits=recognised)
     rng = np.random.default_rng(0)
     _check_ok_faces(model, shape, report, rng, skip_area)
     solid = _solid(shape)
