@@ -425,6 +425,7 @@ class _Plan:
         # they ask nothing of their edges (a size map of no points, no curvature)
         from NagataWB.cadinput import cad
         self.zero_area = set(cad.zero_area_faces(shape))
+        self.offsets = {}        # face -> boundary_offset, once (its edges do not change)
         self.size_maps = {fi: None for fi, info in enumerate(infos, start=1)
                           if info.surface is None and fi not in self.extrusions
                           and fi not in self.zero_area}
@@ -534,7 +535,7 @@ class _Plan:
         return out
 
     def mesh_plan(self):
-        from NagataWB.meshing import sizing
+        from NagataWB.meshing import mesher, sizing
         from NagataWB.errors import CapExceeded
         requests = {}
         face_plans = {}
@@ -587,7 +588,6 @@ class _Plan:
                 # a B-spline (or other) surface recognised as a plane: the mesher may lay it
                 # out in the plane itself, by its boundary nodes alone (its p-curves can lie
                 # off its edges: a face of gmsh_917_fusee.stp folded on every other route)
-                from NagataWB.meshing import mesher
                 face_plans[fi]["flat"] = mesher.flat_frame(info.surface.point, info.surface.n)
         for ei, n in self.count_floor.items():
             requests[ei] = max(requests.get(ei, 1), n)
@@ -851,7 +851,8 @@ class _Plan:
                                  timeout=self.options.mesh_timeout, input_name=self.name,
                                  poll=self.poll, edge_profiles=self.edge_profiles,
                                  topology=self.topology, progress=self.mesh_progress,
-                                 cusps=self.cusp_corners, cache=self.mesh_cache)
+                                 cusps=self.cusp_corners, cache=self.mesh_cache,
+                                 zero_area=self.zero_area)
         self.used_counts = dict(mesh.edge_counts)
         self.meshed_before, self.meshed = self.meshed, set(mesh.faces)
         # (the mesher numbers faces as the prepared shape does; the report row says which)
@@ -1260,10 +1261,9 @@ class _Plan:
 
     def _boundary_offset_once(self, fi):
         """boundary_offset(fi), computed once per face (its edges do not change)."""
-        cache = self.__dict__.setdefault("_offsets", {})
-        if fi not in cache:
-            cache[fi] = self.boundary_offset(fi)
-        return cache[fi]
+        if fi not in self.offsets:
+            self.offsets[fi] = self.boundary_offset(fi)
+        return self.offsets[fi]
 
     def boundary_offset(self, fi):
         """Largest distance of the face's CAD edges (their samples) from its surface: a gap
@@ -1337,7 +1337,7 @@ class _Plan:
                 records[-1]["reason"] = ("not verified: the time limit (%g s, --time-limit) ran out "
                                          "before its patches were measured" % self.options.time_limit)
             elif records[-1]["status"] == "failed":
-                offset = self.boundary_offset(fi)
+                offset = self._boundary_offset_once(fi)
                 records[-1]["boundary_offset"] = offset
                 if self._gap_explains(fi, offset, meas):
                     records[-1]["reason"] = (

@@ -163,16 +163,23 @@ SNAP_SHARE = 0.1
 BLEND_GAPS = 5.0
 
 
+def _arc(side):
+    """Arc lengths of the side's (u, v) points from its first."""
+    return np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(side.uv, axis=0), axis=1))])
+
+
 def _uv_length(side):
-    return float(np.linalg.norm(np.diff(side.uv, axis=0), axis=1).sum())
+    return float(_arc(side)[-1])
 
 
-def _bend_start(side, target, stretch):
-    """Move side.uv[0] to target, the points after it by a share falling linearly to
-    zero at arc length `stretch` along the side (its shape elsewhere kept)."""
-    along = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(side.uv, axis=0), axis=1))])
+def _bend(side, end, target, stretch):
+    """Move the side's point at `end` (0 or -1) to target, the points beside it by a share
+    falling linearly to zero at arc length `stretch` from it (its shape elsewhere kept)."""
+    along = _arc(side)
+    if end == -1:
+        along = along[-1] - along
     weight = np.clip(1.0 - along / max(stretch, 1e-300), 0.0, 1.0)
-    side.uv = side.uv + weight[:, None] * (target - side.uv[0])[None, :]
+    side.uv = side.uv + weight[:, None] * (target - side.uv[end])[None, :]
 
 
 def _close(sides, face, check_uv=True):
@@ -201,10 +208,8 @@ def _close(sides, face, check_uv=True):
                 raise BoundaryError("edges %d and %d do not meet in the face's parameters "
                                     "(gap %.3g)" % (a.edge, b.edge, gap))
             middle = 0.5 * (a.uv[-1] + b.uv[0])
-            _bend_start(b, middle, BLEND_GAPS * distance)
-            a.uv = a.uv[::-1].copy()
-            _bend_start(a, middle, BLEND_GAPS * distance)
-            a.uv = a.uv[::-1].copy()
+            _bend(b, 0, middle, BLEND_GAPS * distance)
+            _bend(a, -1, middle, BLEND_GAPS * distance)
         if a.ids[-1] != b.ids[0]:
             raise BoundaryError("edges %d and %d do not share their vertex" % (a.edge, b.edge))
 

@@ -99,9 +99,7 @@ class FaceReference:
             if not self._area_scale > 0:
                 self._area_scale = float(np.max(area, initial=0.0))
             # no start on a pole or apex row: Gauss-Newton has no metric there
-            regular = area > bspline.DEGENERATE_RTOL * self._area_scale
-            if not regular.any():
-                regular[:] = True
+            regular = _regular_starts(area, self._area_scale)
             self._start_uv = self.grid_uv[regular]
             # the first Gauss-Newton step of every point needs no evaluation of its own
             self._start_eval = (x[regular], xu[regular], xv[regular])
@@ -121,9 +119,9 @@ class FaceReference:
                 except Exception:      # (OCC refusing a derivative there)
                     area[k] = 0.0
             scale = float(np.median(area))
-            regular = area > bspline.DEGENERATE_RTOL * (scale if scale > 0 else float(area.max(initial=0.0)))
-            if regular.any():
-                self.grid_uv, self.grid_xyz = self.grid_uv[regular], self.grid_xyz[regular]
+            regular = _regular_starts(area, scale if scale > 0 else float(area.max(initial=0.0)))
+            self.grid_uv, self.grid_xyz = self.grid_uv[regular], self.grid_xyz[regular]
+            self._free = self._free_box()
 
     def _values(self, uv):
         """Surface points at parameters uv (K, 2)."""
@@ -177,7 +175,7 @@ class FaceReference:
     def project(self, p, u, v):
         """Foot point parameters of p near (u, v), kept inside the parameter box."""
         S = self.surface
-        u0, u1, v0, v1 = self._free_box()
+        u0, u1, v0, v1 = self._free
         for _ in range(self.ITERATIONS):
             x = S.value(u, v)
             su = S.getDN(u, v, 1, 0)
@@ -205,20 +203,18 @@ class FaceReference:
         over a whole period (its seam is no boundary: a point just before the seam whose
         nearest start lies just after it must cross; clamped there, a revolved nose's
         seam patches measured 3.1 deg and 0.012 mm off a face they lie on)."""
-        if getattr(self, "_free", None) is None:
-            u0, u1, v0, v1 = self.box
-            S = self.surface
-            for axis, periodic, period in ((0, S.isUPeriodic, S.UPeriod), (1, S.isVPeriodic, S.VPeriod)):
-                try:
-                    spans = periodic() and (u1 - u0 if axis == 0 else v1 - v0) >= period() * (1.0 - 1e-12)
-                except Exception:      # (a surface that cannot say)
-                    spans = False
-                if spans and axis == 0:
-                    u0, u1 = -np.inf, np.inf
-                elif spans:
-                    v0, v1 = -np.inf, np.inf
-            self._free = (u0, u1, v0, v1)
-        return self._free
+        u0, u1, v0, v1 = self.box
+        S = self.surface
+        for axis, periodic, period in ((0, S.isUPeriodic, S.UPeriod), (1, S.isVPeriodic, S.VPeriod)):
+            try:
+                spans = periodic() and (u1 - u0 if axis == 0 else v1 - v0) >= period() * (1.0 - 1e-12)
+            except Exception:      # (a surface that cannot say)
+                spans = False
+            if spans and axis == 0:
+                u0, u1 = -np.inf, np.inf
+            elif spans:
+                v0, v1 = -np.inf, np.inf
+        return u0, u1, v0, v1
 
     def project_many(self, pts, u, v, first):
         """Gauss-Newton feet of points (P, 3) from (u, v) (numpy path), with the surface
@@ -448,6 +444,13 @@ class FaceReference:
 # independent checks use (a straightened fusee cylinder passed the default search at
 # 0.1 deg and had 3.2 deg found by the finer one)
 FINE_SEARCH = {"grid": 12, "starts": 6}
+
+
+def _regular_starts(area, scale):
+    """Start points whose |S_u x S_v| is not degenerate against the face's typical `scale`
+    (all of them if none is)."""
+    regular = area > bspline.DEGENERATE_RTOL * scale
+    return regular if regular.any() else np.ones(len(area), dtype=bool)
 
 
 def _measure(patches, reference, freeform, fine=False):
