@@ -221,14 +221,15 @@ def convert(source, options=None, name=None):
     quality = _element_quality(model)
     for f, fi in zip(faces, plan.record_faces):
         f.update(quality.get(fi, {"quads": 0, "triangles": 0}))
-    model.faces = [{k: f[k] for k in ("index", "type", "params", "flipped", "measured", "status")}
-                   for f in faces]
+    # (with the reason of a face that is not ok: a reader of this file alone learns why)
+    model.faces = [{k: f[k] for k in ("index", "type", "params", "flipped", "measured", "status",
+                                      "reason") if k in f} for f in faces]
     model.source = name
     model.tolerance = options.tolerance_dict()
     # patches refer to the original file's face numbering
     for b in model.blocks.values():
         b["face"] = np.array([face_map[int(i) - 1] for i in b["face"]], dtype=np.int64)
-    failed = [f["index"] for f in faces if f["status"] != "ok"]
+    failed = [f["index"] for f in faces if f["status"] not in ("ok", "inner")]
     totals = {"faces": len(faces), "faces_failed": len(failed), "failed_faces": failed,
               "patches": model.patch_count(), "tri": len(model.blocks["tri"]["conn"]),
               "quad": len(model.blocks["quad"]["conn"]), "nodes": len(model.nodes),
@@ -421,14 +422,16 @@ class _Plan:
         self.profile_edges = {ei for ext in self.extrusions.values() for ei in ext["profiles"]}
         self.sweep_edges = {ei for ext in self.extrusions.values() for ei in ext["generators"]}
         self.profiles = {}       # (face, refinement) -> {profile edge: its spacing profile}
-        # zero-area faces beside real ones (CAD debris): the mesher leaves them out, and
-        # they ask nothing of their edges (a size map of no points, no curvature)
+        # zero-area faces beside real ones (CAD debris) and inner walls between solids:
+        # the mesher leaves them out, and they ask nothing of their edges (a zero-area
+        # face has a size map of no points, no curvature)
         from NagataWB.cadinput import cad
-        self.zero_area = set(cad.zero_area_faces(shape))
+        self.left_out = cad.left_out_faces(shape)
+        self.inner = {fi for fi, (kind, _) in self.left_out.items() if kind == "inner"}
         self.offsets = {}        # face -> boundary_offset, once (its edges do not change)
         self.size_maps = {fi: None for fi, info in enumerate(infos, start=1)
                           if info.surface is None and fi not in self.extrusions
-                          and fi not in self.zero_area}
+                          and fi not in self.left_out}
         self.unstructured |= set(self.size_maps)
         self.patch_errors = {}   # free-form face -> (patch centres, worst tolerance ratio per patch)
         self.refinement = {i: 1.0 for i in self.sizings}
@@ -548,7 +551,7 @@ class _Plan:
             ext = self.extrusions.get(fi)
             for ei in self.face_edges[fi]:
                 pts = self.edge_samples.get(ei)
-                if pts is None or fi in self.zero_area:
+                if pts is None or fi in self.left_out:
                     continue
                 if ext is not None:
                     n = 1 if ei in ext["generators"] else self._profile_request(fi, ei)
@@ -852,7 +855,7 @@ class _Plan:
                                  poll=self.poll, edge_profiles=self.edge_profiles,
                                  topology=self.topology, progress=self.mesh_progress,
                                  cusps=self.cusp_corners, cache=self.mesh_cache,
-                                 zero_area=self.zero_area)
+                                 left_out=self.left_out)
         self.used_counts = dict(mesh.edge_counts)
         self.meshed_before, self.meshed = self.meshed, set(mesh.faces)
         # (the mesher numbers faces as the prepared shape does; the report row says which)
@@ -1331,7 +1334,9 @@ class _Plan:
                 "route_attempts": [list(a) for a in attempts],
                 "predicted": dict(sz.predicted), "measured": meas,
                 "status": "ok" if ratio <= 1.0 and fi not in self.mesh_failed and fi not in self.unverified else "failed"})
-            if fi in self.mesh_failed:
+            if fi in self.inner:
+                records[-1].update(status="inner", reason=self.left_out[fi][1])
+            elif fi in self.mesh_failed:
                 records[-1]["reason"] = "not meshed: " + self.mesh_failed[fi]
             elif fi in self.unverified:
                 records[-1]["reason"] = ("not verified: the time limit (%g s, --time-limit) ran out "

@@ -89,27 +89,51 @@ def zero_area_faces(shape):
     return [i for i, f in enumerate(shape.Faces, start=1) if not f.Area > 1e-14 * size * size]
 
 
+INNER_WALL = "an inner wall between two solids (used by both, from opposite sides): not on " \
+    "the outer surface, so no patches"
+
+
+def left_out_faces(shape):
+    """{FaceN: (kind, why)} of the faces no patches go on: "area" (zero area, reported
+    failed) and "inner" (inner walls, reported as such: the surface is complete without)."""
+    out = {fi: ("inner", INNER_WALL) for fi in inner_faces(shape)}
+    out.update({fi: ("area", "the face has zero area (no surface to put patches on)")
+                for fi in zero_area_faces(shape)})
+    return out
+
+
+def inner_faces(shape):
+    """FaceN of the inner walls: faces two shells use from opposite sides (two solids
+    that touch along a face, as a boolean fragment or a multi-body part stores them).
+    No blank can reach such a face: the outer surface is the rest, and closed without it
+    (its edges have two other faces each).  A face two shells use from the same side (a
+    solid stored twice) is not one: `.Faces` lists it once and it is meshed once."""
+    sides = {}
+    for shell in shape.Shells:
+        for face in shell.Faces:
+            sides.setdefault(face.hashCode(), []).append(face)
+    inner = []
+    for i, face in enumerate(shape.Faces, start=1):
+        uses = [g.Orientation for g in sides.get(face.hashCode(), ()) if g.isSame(face)]
+        if len(set(uses)) > 1:
+            inner.append(i)
+    return inner
+
+
 def check_faces(shape, what):
     """Raise InputError (prefixed with `what`, the file or "shape") for shapes no contact
-    surface can be made of: only faces of zero area (a zero-area face beside others is
-    left out and reported, see mesher), or faces shared by two solids or shells (an inner
-    wall between bodies: its edges have three or more faces and no side of it is the
-    contact side)."""
+    surface can be made of: no face but faces of zero area or inner walls (such faces
+    beside others are left out and reported, see mesher)."""
     faces = shape.Faces
     flat = zero_area_faces(shape)
     if len(flat) == len(faces):
         raise InputError(f"{what}: face(s) {_numbers(flat)} of zero area (no normal defined) "
                          "and no other face: nothing to put patches on")
-    owners = {}
-    for shell in shape.Shells:
-        for face in shell.Faces:
-            owners.setdefault(face.hashCode(), []).append(face)
-    shared = [i for i, f in enumerate(faces, start=1)
-              if sum(g.isSame(f) for g in owners.get(f.hashCode(), ())) > 1]
-    if shared:
-        raise InputError(f"{what}: face(s) {_numbers(shared)} shared by two solids or shells "
-                         "(non-manifold: their edges have three or more faces); fuse the bodies "
-                         "or remove the inner faces")
+    inner = inner_faces(shape)
+    if len(set(flat) | set(inner)) == len(faces):
+        raise InputError(f"{what}: every face is of zero area or an inner wall between two "
+                         f"solids (face(s) {_numbers(inner)}): no outer surface to put "
+                         "patches on")
 
 
 def _numbers(indices, limit=10):
@@ -451,7 +475,7 @@ def prepare_shape(shape, sew_tolerance=None, route="sewn"):
 
 def check_for_prepare(shape, sew_tolerance=None):
     """(shape, tolerance) checked for preparation; InputError for what no route can
-    prepare (null, no faces, zero-area or shared faces, a bad tolerance)."""
+    prepare (null, no faces, only zero-area faces or inner walls, a bad tolerance)."""
     FreeCAD, Part = import_freecad()
     if isinstance(shape, (list, tuple)):
         shape = shape_from_faces(shape)
@@ -502,10 +526,8 @@ def prepare_checked(shape, tol, route="sewn"):
 
     parts = []
     for solid in work.Solids:
-        solid = solid.copy()
-        if solid.Volume < 0:
-            solid.reverse()
-        parts.append(solid)
+        # reversed(), not a copy: solids that touch keep sharing their inner wall
+        parts.append(solid.reversed() if solid.Volume < 0 else solid)
     in_solids = {sh.hashCode() for so in work.Solids for sh in so.Shells}
     for sh in work.Shells:
         if sh.hashCode() in in_solids:

@@ -135,7 +135,7 @@ class ReportPanel:
         rows = self.rows()
         self.table.setRowCount(len(rows))
         for r, values in enumerate(rows):
-            _fill_row(self.table, r, values, self.TIPS, None if values[-1] == "ok" else FAILED_BRUSH)
+            _fill_row(self.table, r, values, self.TIPS, FAILED_BRUSH if values[-1] == "failed" else None)
         self.table.resizeColumnsToContents()
         self.update_legend()
 

@@ -458,7 +458,7 @@ SLIVER_DEG = 2.0         # a curved face's triangles below this send it to the n
 
 def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>", algorithm=6,
                keep_dir=None, poll=None, workers=None, edge_profiles=None, topology=None,
-               progress=None, cusps=None, cache=None, zero_area=None):
+               progress=None, cusps=None, cache=None, left_out=None):
     """Mesh `shape` conformingly (see the module doc); returns a MeshResult.
 
     algorithm: gmsh's Mesh.Algorithm for the occ route (6 Frontal-Delaunay, the default);
@@ -470,7 +470,8 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     (else equal arc lengths); topology: topology_base(shape), if the caller has it;
     progress(faces done, faces) is called as faces are meshed, at most every 2 s; cusps:
     cusp_corners(shape), if the caller has it; cache: a FaceMeshCache kept between calls
-    on the same shape; zero_area: cad.zero_area_faces(shape), if the caller has it."""
+    on the same shape; left_out {face: why}: faces given no route (cad.left_out_faces(shape)
+    unless given)."""
     if int(algorithm) not in (1, 2, 5, 6, 7, 8, 9, 11):
         raise InputError("%s: gmsh has no 2D meshing algorithm %r" % (input_name, algorithm))
     t_start = time.time()
@@ -536,10 +537,10 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
         if not face_plans.get(fi, {}).get("quads"):
             routes[fi] = [r for r in routes[fi] if r != "plane-tri"]    # plane is triangles already
     attempts = {fi: [] for fi in routes}
-    for fi in (cad.zero_area_faces(shape) if zero_area is None else zero_area):
-        # CAD debris beside real faces: nothing to mesh, the face left out and reported
+    for fi, (kind, why) in (cad.left_out_faces(shape) if left_out is None else left_out).items():
+        # zero-area debris and inner walls beside real faces: nothing to mesh, reported
         routes[fi] = []
-        attempts[fi].append(("area", "the face has zero area (no surface to put patches on)"))
+        attempts[fi].append((kind, why))
     done = {}
     keys, reused = {}, {}
     if cache is not None:

@@ -30,6 +30,7 @@ PREFERENCE_DEFAULTS = {"RadialPercent": 0.02, "NormalDeg": 0.1, "Distance": 0.0,
 
 STATUS_NOT_COMPUTED = "not computed"
 STATUS_OK = "ok"
+STATUS_INNER = "inner"     # an inner wall between two solids: no patches, not a miss
 STATUS_MISSED = "tolerance not met"
 STATUS_ERROR = "error"
 STATUS_CANCELLED = "cancelled"
@@ -351,7 +352,7 @@ def store_result(obj, result, face_map):
     obj.MaxRadialPercent = _maximum(m["max_radial_percent"] for m in maxima)
     obj.MaxNormalDeg = _maximum(m["max_normal_deg"] for m in maxima)
     obj.MaxDistance = _maximum(m["max_distance"] for m in maxima)
-    missed = [i for i in indices if face_status(model, report, i) not in (None, STATUS_OK)]
+    missed = [i for i in indices if face_status(model, report, i) not in (None, STATUS_OK, STATUS_INNER)]
     obj.FacesMissed = len(missed)
     if result.exit_code == 0 and not missed:
         obj.Status = STATUS_OK

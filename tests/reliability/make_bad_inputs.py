@@ -32,7 +32,7 @@ EXPECT = {
     "truncated": "error", "curves_only_iges": "error", "no_faces_brep": "error",
     "zero_area_face": "error", "box_with_zero_area_face": "missed",
     "sliver_face": "converted", "box_with_sliver": "converted-or-missed",
-    "open_shell": "converted", "nonmanifold_shell": "error",
+    "open_shell": "converted", "nonmanifold_shell": "converted",
     "degenerate_apex": "converted", "degenerate_pole": "converted",
     "enormous": "converted", "tiny": "converted", "micro": "converted",
     "over_cap": "error",
@@ -57,6 +57,7 @@ class Entry:
     words: tuple = ()               # lower-case words the error line (missed: the failed
                                     # faces' reasons) must contain
     failed: tuple = ()              # missed: the faces reported failed
+    inner: tuple = ()               # converted: the faces reported inner walls (no patches)
     args: tuple = ()                # extra command-line options for this entry
     options: dict = field(default_factory=dict)   # the same as pipeline.Options fields
     shape: object = None            # the Part.Shape written (None for non-shape entries)
@@ -206,8 +207,11 @@ def generate(folder):
     add(Entry("open_shell", j("open_shell.brep"), "converted", shape=shape))
     shape = nonmanifold_shell()
     shape.exportBrep(j("nonmanifold_shell.brep"))
-    add(Entry("nonmanifold_shell", j("nonmanifold_shell.brep"), "error",
-              ("nonmanifold_shell.brep", "non-manifold"), shape=shape))
+    # the common face is the one plane at x = 20 (found here from the geometry alone)
+    wall = tuple(i for i, f in enumerate(shape.Faces, start=1)
+                 if abs(f.CenterOfMass.x - 20.0) < 1e-9 and abs(f.normalAt(0, 0).x) > 0.999)
+    add(Entry("nonmanifold_shell", j("nonmanifold_shell.brep"), "converted",
+              ("inner wall",), inner=wall, shape=shape))
     shape = pointed_cone()
     shape.exportBrep(j("pointed_cone.brep"))
     add(Entry("degenerate_apex", j("pointed_cone.brep"), "converted", shape=shape))

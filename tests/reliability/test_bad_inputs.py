@@ -96,6 +96,17 @@ def test_cli(name, corpus, cli_runs):
         reasons = " ".join(f.get("reason", "") for f in report["faces"] if f["index"] in entry.failed)
         for word in entry.words:
             assert word in reasons, (word, reasons)
+    inner = [f["index"] for f in report["faces"] if f["status"] == "inner"]
+    assert inner == list(entry.inner), inner
+    if inner:
+        # the outer surface is closed without its inner walls
+        assert report["totals"]["boundary_edges"] == 0, report["totals"]["boundary_edges"]
+        assert report["totals"]["nonmanifold_edges"] == 0, report["totals"]["nonmanifold_edges"]
+    for f in report["faces"]:
+        if f["status"] == "inner":
+            assert f["patches"] == 0 and all(w in f["reason"] for w in entry.words), f
+        else:
+            assert f["patches"] > 0 or f["status"] == "failed", f
     if proc.returncode == 1:
         assert len(err) == 1 and entry.path in err[0] and "tolerance missed" in err[0], err
         assert report["totals"]["status"] == "failed" and report["totals"]["failed_faces"]
@@ -215,7 +226,7 @@ def test_document_object_error_states(corpus, tmp_path):
         path = str(tmp_path / "bad.FCStd")
         doc.saveAs(path)
         names = sorted(o.Name for o in doc.Objects)
-        fixed_name = objects["nonmanifold_shell"].Name
+        fixed_name = objects["zero_area_face"].Name
         FreeCAD.closeDocument(doc.Name)
         doc = FreeCAD.openDocument(path)
         assert sorted(o.Name for o in doc.Objects) == names
@@ -227,6 +238,22 @@ def test_document_object_error_states(corpus, tmp_path):
         obj.Source = [(good, ("",))]
         doc.recompute()
         assert "Invalid" not in obj.State and obj.PatchCount > 0, obj.Status
+    finally:
+        FreeCAD.closeDocument(doc.Name)
+
+
+def test_document_object_of_touching_solids_is_ok(corpus):
+    """Two solids that share a face: the object converts, its inner wall is no miss."""
+    import FreeCAD
+    import NagataWB.objects.feature as nf
+    doc = FreeCAD.newDocument("NagataInnerWall")
+    try:
+        src = doc.addObject("Part::Feature", "Bodies")
+        src.Shape = corpus["nonmanifold_shell"].shape
+        obj = nf.makeContactSurface(doc, [src], radial_percent=0.5, normal_deg=2.0)
+        doc.recompute()
+        assert obj.Status == nf.STATUS_OK and obj.FacesMissed == 0, obj.Status
+        assert obj.FaceCount == len(src.Shape.Faces) and obj.PatchCount > 0
     finally:
         FreeCAD.closeDocument(doc.Name)
 
