@@ -419,8 +419,10 @@ class _Plan:
         # free-form faces swept along a straight line: grids graded along the profile
         # (sizing.extrusion_direction), the rest meshed freely with a size map
         self.extrusions = self._extrusions()
-        self.profile_edges = {ei for ext in self.extrusions.values() for ei in ext["profiles"]}
-        self.sweep_edges = {ei for ext in self.extrusions.values() for ei in ext["generators"]}
+        self.profile_edges = {ei for ext in self.extrusions.values() for ei in ext["profiles"]} | \
+            {ei for ext in self.extrusions.values() if ext["kind"] == "revolution" for ei in ext["generators"]}
+        self.sweep_edges = {ei for ext in self.extrusions.values() if ext["kind"] == "extrusion"
+                            for ei in ext["generators"]}
         self.profiles = {}       # (face, refinement) -> {profile edge: its spacing profile}
         # zero-area faces beside real ones (CAD debris) and inner walls between solids:
         # the mesher leaves them out, and they ask nothing of their edges (a zero-area
@@ -451,8 +453,11 @@ class _Plan:
         self.patch_counts = {}
 
     def _extrusions(self):
-        """{face: {direction, generators, profiles}} of the free-form faces that are
-        extrusions with one wire of four sides, two opposite ones along the sweep."""
+        """{face: {kind, direction, generators, profiles}} of the free-form faces swept
+        along a line ("extrusion": generators along the sweep, one element) or turned
+        about an axis ("revolution": generators are the parallels, sized by the circle
+        law), with one wire of four sides, two opposite ones generators (a seam counts
+        as both meridians)."""
         from NagataWB.meshing import sizing
         out = {}
         for fi, info in enumerate(self.infos, start=1):
@@ -462,54 +467,93 @@ class _Plan:
             face = self.faces[fi - 1]
             try:
                 direction = sizing.extrusion_direction(face)
+                turn = None if direction is not None else sizing.revolution_axis(face)
             except Exception:     # OCC refusing the surface's poles: a free-form face
-                direction = None
-            if direction is None:
+                direction = turn = None
+            if direction is None and turn is None:
                 continue
             sides = entry["edges"]
-            along = [sizing.is_generator(self.edges[ei - 1], direction) for ei in sides]
+            if direction is not None:
+                along = [sizing.is_generator(self.edges[ei - 1], direction) for ei in sides]
+            else:
+                along = [sizing.is_parallel(self.edges[ei - 1], *turn) for ei in sides]
             if along not in ([True, False, True, False], [False, True, False, True]):
                 continue
-            out[fi] = {"direction": direction,
+            out[fi] = {"kind": "extrusion" if direction is not None else "revolution",
+                       "direction": direction if direction is not None else turn[1],
+                       "point": None if turn is None else turn[0],
                        "generators": {ei for ei, g in zip(sides, along) if g},
                        "profiles": {ei for ei, g in zip(sides, along) if not g}}
             sz = self.sizings[fi]
+            axis = ", ".join("%.4g" % x for x in out[fi]["direction"])
             self.sizings[fi] = dataclasses.replace(
                 sz, element="tri" if self.options.elements == "tri" else "quad",
-                rule="extrusion along (%s): a grid graded along the profile by the curvature "
-                     "law there (SEED.md 4's circle law, as on a cylinder, with the free-form "
-                     "gradient terms), one element along the sweep"
-                     % ", ".join("%.4g" % x for x in direction))
+                rule=("extrusion along (%s): a grid graded along the profile by the curvature "
+                      "law there (SEED.md 4's circle law, as on a cylinder, with the free-form "
+                      "gradient terms), one element along the sweep" % axis)
+                if direction is not None else
+                ("revolution about (%s): a grid graded along the profile by the curvature law "
+                 "there (SEED.md 4's circle law, with the free-form gradient terms), uniform "
+                 "along the parallels by the circle law at their radius, as on a cylinder" % axis))
         return out
 
     def _profile_request(self, fi, ei):
-        """Elements of a profile edge of an extrusion; its graded spacing joins
-        edge_profiles.  Both profile edges of the face get one spacing, from the larger
-        curvature of the two at each fraction of their length: their nodes then face each
-        other along the sweep, and the grid's lines run along it."""
+        """Elements of a profile edge of an extrusion or revolution (or a parallel of a
+        revolution); its graded spacing joins edge_profiles.  Both profile edges of the
+        face get one spacing, from the larger curvature of the two at each fraction of
+        their length: their nodes then face each other along the sweep, and the grid's
+        lines run along it.  Each parallel is spaced by its own curvature (the same
+        angle per element at any radius)."""
         from NagataWB.meshing import sizing
         ext = self.extrusions[fi]
         key = (fi, self.refinement[fi])
+        floor = sizing.MIN_SIZE_FRACTION * self.faces[fi - 1].BoundBox.DiagonalLength
         if key not in self.profiles:
-            a, b = sorted(ext["profiles"])
-            ea, eb = self.edges[a - 1], self.edges[b - 1]
-            ta, ka = sizing.profile_curvature(ea)
-            _, kb = sizing.profile_curvature(eb)
-            # b runs the other way if its first point is across the sweep from a's last
-            pa = np.array(tuple(ea.valueAt(ea.FirstParameter)))
-            ends = [np.array(tuple(eb.valueAt(x))) for x in (eb.FirstParameter, eb.LastParameter)]
-            across = [np.linalg.norm(np.cross(p - pa, ext["direction"])) for p in ends]
-            reverse = across[1] < across[0]
-            k = np.maximum(ka, kb[::-1] if reverse else kb)
-            floor = sizing.MIN_SIZE_FRACTION * self.faces[fi - 1].BoundBox.DiagonalLength
-            length = max(ea.Length, eb.Length)
-            s, h = sizing.profile_spacing(length, ta, k, self.options, self.refinement[fi], floor)
-            t = s / length
-            self.profiles[key] = {a: (t * ea.Length, h),
-                                  b: ((1.0 - t[::-1]) * eb.Length, h[::-1]) if reverse else (t * eb.Length, h)}
+            self.profiles[key] = {}
+            for g in (ext["generators"] if ext["kind"] == "revolution" else ()):
+                edge = self.edges[g - 1]
+                t, k = sizing.profile_curvature(edge)
+                self.profiles[key][g] = sizing.profile_spacing(edge.Length, t, k, self.options,
+                                                               self.refinement[fi], floor)
+            if len(ext["profiles"]) == 1:
+                # one meridian, the seam of a whole turn
+                (a,) = ext["profiles"]
+                edge = self.edges[a - 1]
+                t, k = sizing.profile_curvature(edge)
+                self.profiles[key][a] = sizing.profile_spacing(edge.Length, t, k, self.options,
+                                                               self.refinement[fi], floor)
+            else:
+                a, b = sorted(ext["profiles"])
+                ea, eb = self.edges[a - 1], self.edges[b - 1]
+                ta, ka = sizing.profile_curvature(ea)
+                _, kb = sizing.profile_curvature(eb)
+                # b runs the other way if its first point is across the sweep from a's last
+                pa = np.array(tuple(ea.valueAt(ea.FirstParameter)))
+                ends = [np.array(tuple(eb.valueAt(x))) for x in (eb.FirstParameter, eb.LastParameter)]
+                across = [self._across(p, pa, ext) for p in ends]
+                reverse = across[1] < across[0]
+                k = np.maximum(ka, kb[::-1] if reverse else kb)
+                length = max(ea.Length, eb.Length)
+                s, h = sizing.profile_spacing(length, ta, k, self.options, self.refinement[fi], floor)
+                t = s / length
+                self.profiles[key].update({
+                    a: (t * ea.Length, h),
+                    b: ((1.0 - t[::-1]) * eb.Length, h[::-1]) if reverse else (t * eb.Length, h)})
         profile = self.profiles[key][ei]
         self.edge_profiles[ei] = _merge_profile(self.edge_profiles.get(ei), profile)
         return sizing.profile_count(profile)
+
+    @staticmethod
+    def _across(p, q, ext):
+        """How far apart p and q are across the sweep: their distance off one line along
+        an extrusion's direction, or off one circle about a revolution's axis (their
+        heights along it and distances from it)."""
+        d = ext["direction"]
+        if ext["kind"] == "extrusion":
+            return float(np.linalg.norm(np.cross(p - q, d)))
+        p, q = p - ext["point"], q - ext["point"]
+        return abs(float((p - q) @ d)) + abs(float(np.linalg.norm(np.cross(p, d))) -
+                                                float(np.linalg.norm(np.cross(q, d))))
 
     def _sharp_edge_requests(self):
         """Counts the sharp CAD edges need as curves of their own (see sizing)."""
@@ -554,7 +598,8 @@ class _Plan:
                 if pts is None or fi in self.left_out:
                     continue
                 if ext is not None:
-                    n = 1 if ei in ext["generators"] else self._profile_request(fi, ei)
+                    n = 1 if ei in ext["generators"] and ext["kind"] == "extrusion" \
+                        else self._profile_request(fi, ei)
                 elif smap is None:
                     n = self._edge_request(fi, ei, info, steps, pts)
                 else:
@@ -1254,7 +1299,8 @@ class _Plan:
             # estimate
             if fi in self.unstructured:
                 continue
-            sweep = self.extrusions.get(fi, {}).get("generators", ())
+            ext = self.extrusions.get(fi, {})
+            sweep = ext.get("generators", ()) if ext.get("kind") == "extrusion" else ()
             for ei in set(self.face_edges[fi]):
                 if ei in sweep:
                     continue      # exact with one element along an extrusion's sweep

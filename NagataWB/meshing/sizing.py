@@ -299,7 +299,7 @@ def face_curvatures(face, u, v):
     nurbs = None
     if bspline.supports(face.Surface):
         try:
-            nurbs = bspline.NurbsSurface.from_freecad(face.Surface, box=face.ParameterRange)
+            nurbs = bspline.from_freecad(face.Surface, box=face.ParameterRange)
         except bspline.BSplineError:
             nurbs = None
     if nurbs is not None:
@@ -532,6 +532,36 @@ def extrusion_direction(face):
         return None
     n = float(np.linalg.norm(d))
     return d / n if n > 0 else None
+
+
+# A free-form face turned about an axis (SurfaceOfRevolution of a B-spline profile, a
+# vase-like punch wall in IGES) is the same kind of grid: along its meridians graded by
+# the profile's curvature, along its parallels (circles about the axis) uniform by the
+# circle law at each parallel's own radius, as on a cylinder (the normal turns there by
+# sin(angle to the axis) per radian, at most by one).  It was a free mesh of triangles:
+# models.bspline_revolution 9 596 of them after five passes, still 0.14 deg.
+def revolution_axis(face):
+    """(point (3,), unit axis (3,)) the face is a SurfaceOfRevolution about, or None."""
+    s = face.Surface
+    if type(s).__name__ != "SurfaceOfRevolution":
+        return None
+    d = np.array(tuple(s.Direction), float)
+    n = float(np.linalg.norm(d))
+    return (np.array(tuple(s.Location), float), d / n) if n > 0 else None
+
+
+def is_parallel(edge, point, axis, tol=SWEEP_TOL, samples=9):
+    """True if the edge is an arc of a circle about the axis through point (its points
+    all at one height along the axis and one distance from it)."""
+    if edge.Degenerated or edge.Length <= 0:
+        return False
+    t = np.linspace(edge.FirstParameter, edge.LastParameter, samples)
+    x = np.array([tuple(edge.valueAt(float(a))) for a in t], float) - point
+    height = x @ axis
+    radius = np.linalg.norm(x - np.outer(height, axis), axis=1)
+    scale = max(float(radius.max()), float(edge.Length))
+    return float(np.ptp(height)) <= 1e3 * tol * scale and float(np.ptp(radius)) <= 1e3 * tol * scale \
+        and float(radius.min()) > 1e3 * tol * scale
 
 
 def is_generator(edge, direction, tol=SWEEP_TOL):

@@ -26,6 +26,10 @@ SUPPORTED = ("BSplineSurface", "BezierSurface", "SurfaceOfExtrusion")
 # an extrusion C(u) + v d is read as the B-spline surface of degree 1 in v through the
 # curve's poles at the two ends of the face's v range (exact: linear in v, weights of u only)
 EXTRUDED_CURVES = ("BSplineCurve", "BezierCurve")
+# a surface of revolution turns its profile C(v) about its axis by the angle u (OCC's
+# parameters): the profile evaluated with numpy, the turn in closed form, as exact
+REVOLVED_CURVES = ("BSplineCurve", "BezierCurve", "Line", "LineSegment", "Circle",
+                   "ArcOfCircle", "Ellipse", "ArcOfEllipse")
 # relative agreement of the non-periodic copy with the original surface
 COPY_RTOL = 1e-9
 # a foot whose |S_u x S_v| is below this fraction of the face's typical value has no
@@ -44,7 +48,20 @@ def supports(surface):
     kind = type(surface).__name__
     if kind == "SurfaceOfExtrusion":
         return type(surface.BasisCurve).__name__ in EXTRUDED_CURVES
+    if kind == "SurfaceOfRevolution":
+        return type(surface.BasisCurve).__name__ in REVOLVED_CURVES
     return kind in SUPPORTED
+
+
+def from_freecad(surface, box=None, check=True):
+    """The numpy evaluator of a FreeCAD surface that supports() accepts: a NurbsSurface,
+    or a RevolutionSurface for a SurfaceOfRevolution; box: its face's parameter box."""
+    if type(surface).__name__ == "SurfaceOfRevolution":
+        out = RevolutionSurface.from_freecad(surface)
+        if check:
+            out.check_against(surface, box=box)
+        return out
+    return NurbsSurface.from_freecad(surface, check=check, box=box)
 
 
 class NurbsSurface:
@@ -251,6 +268,125 @@ class NurbsSurface:
             out.append((A[4] - W[1] * Sv - W[2] * Su - W[4] * S) / W[0])
             out.append((A[5] - 2 * W[2] * Sv - W[5] * S) / W[0])
         return out
+
+
+class ProfileCurve:
+    """A FreeCAD curve C(t) with C' and C'' at arrays of t, in its own parameter: a
+    B-spline or Bezier curve through NurbsSurface (a surface of degree 1 across whose two
+    pole rows are the curve's: its u derivatives are the curve's), a line as a point and
+    a direction, a circle or ellipse as centre + a cos t + b sin t (each read back from
+    FreeCAD's own values, so the parameter is FreeCAD's)."""
+
+    def __init__(self, curve):
+        kind = type(curve).__name__
+        if kind not in REVOLVED_CURVES:
+            raise BSplineError("curve: a %s is not evaluated with numpy" % kind)
+        self.period = None
+        self.nurbs = None
+        self.domain = (-np.inf, np.inf)
+        value = lambda t: np.array(tuple(curve.value(t)), dtype=float)
+        if kind in ("BSplineCurve", "BezierCurve"):
+            if kind == "BezierCurve":
+                knots = np.repeat([0.0, 1.0], curve.Degree + 1)
+            else:
+                if curve.isPeriodic():
+                    self.period = curve.period()
+                    curve = curve.copy()
+                    curve.setNotPeriodic()
+                knots = np.repeat(curve.getKnots(), curve.getMultiplicities())
+            poles = np.array([tuple(p) for p in curve.getPoles()], dtype=float)
+            weights = np.array(curve.getWeights(), dtype=float)
+            self.nurbs = NurbsSurface(np.stack([poles, poles], axis=1), np.stack([weights, weights], axis=1),
+                                      knots, [0.0, 0.0, 1.0, 1.0], curve.Degree, 1, self.period, None)
+            self.domain = self.nurbs.domain[0]
+            self.kind = "nurbs"
+        elif kind in ("Line", "LineSegment"):
+            self.origin = value(0.0)
+            self.direction = value(1.0) - self.origin
+            self.kind = "line"
+        else:
+            self.centre = 0.5 * (value(0.0) + value(np.pi))
+            self.a = value(0.0) - self.centre
+            self.b = value(0.5 * np.pi) - self.centre
+            self.period = 2.0 * np.pi
+            self.kind = "conic"
+
+    def evaluate(self, t, order=2):
+        """(C, C', C'') at t (m,), each (m, 3); t clamped to a B-spline's domain."""
+        t = np.asarray(t, dtype=float).ravel()
+        if self.kind == "nurbs":
+            ev = self.nurbs.evaluate(t, np.zeros_like(t), order)
+            return tuple(ev[k] for k in (0, 1, 3)[:order + 1])
+        if self.kind == "line":
+            c = self.origin + t[:, None] * self.direction
+            d = np.broadcast_to(self.direction, c.shape)
+            return (c, d, np.zeros_like(c))[:order + 1]
+        cos, sin = np.cos(t)[:, None], np.sin(t)[:, None]
+        c = self.centre + cos * self.a + sin * self.b
+        return (c, -sin * self.a + cos * self.b, self.centre - c)[:order + 1]
+
+
+class RevolutionSurface:
+    """A Part.SurfaceOfRevolution S(u, v) = L + R(u) (C(v) - L): the profile C turned by
+    the angle u about the axis through L along the unit A.  The turn's derivatives are
+    cross products with A: S_u = A x (S - L), S_uu = A x S_u, S_v = R(u) C', S_uv =
+    A x S_v, S_vv = R(u) C''.  The same interface as NurbsSurface (domain, periods,
+    evaluate); u is periodic, v as its profile."""
+
+    def __init__(self, profile, location, axis):
+        self.profile = profile
+        self.location = np.asarray(location, dtype=float)
+        a = np.asarray(axis, dtype=float)
+        self.axis = a / np.linalg.norm(a)
+        self.domain = ((-np.inf, np.inf), profile.domain)
+        self.periods = (2.0 * np.pi, profile.period)
+
+    @classmethod
+    def from_freecad(cls, surface):
+        if not supports(surface) or type(surface).__name__ != "SurfaceOfRevolution":
+            raise BSplineError("surface: a %s is not a revolution of a curve evaluated with "
+                               "numpy" % type(surface).__name__)
+        return cls(ProfileCurve(surface.BasisCurve), tuple(surface.Location), tuple(surface.Direction))
+
+    def _turn(self, p, cos, sin):
+        """Vectors p (m, 3) turned by the angles whose cos, sin (m, 1) are given."""
+        a = self.axis
+        return p * cos + np.cross(a, p) * sin + np.outer(p @ a, a) * (1.0 - cos)
+
+    def evaluate(self, u, v, order=1):
+        """As NurbsSurface.evaluate (v clamped to the profile's domain)."""
+        u, v = np.broadcast_arrays(np.asarray(u, dtype=float), np.asarray(v, dtype=float))
+        shape = u.shape
+        u, v = u.ravel(), v.ravel()
+        if self.profile.period is None:
+            v = np.clip(v, *self.profile.domain)
+        curve = self.profile.evaluate(v, order)
+        cos, sin = np.cos(u)[:, None], np.sin(u)[:, None]
+        arm = self._turn(curve[0] - self.location, cos, sin)
+        out = [self.location + arm]
+        a = self.axis
+        if order >= 1:
+            su = np.cross(a, arm)
+            sv = self._turn(curve[1], cos, sin)
+            out += [su, sv]
+        if order >= 2:
+            out += [np.cross(a, su), np.cross(a, sv), self._turn(curve[2], cos, sin)]
+        return tuple(o.reshape(shape + (3,)) for o in out)
+
+    def check_against(self, surface, n=5, box=None):
+        """Raise BSplineError unless this agrees with FreeCAD on an n x n grid of the box
+        (u0, u1, v0, v1), by default the surface's bounds."""
+        u0, u1, v0, v1 = surface.bounds() if box is None else box
+        if not all(np.isfinite((u0, u1, v0, v1))):
+            raise BSplineError("surface: revolution over an unbounded box")
+        us, vs = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
+        ours = self.evaluate(us.ravel(), vs.ravel(), 0)[0]
+        theirs = np.array([tuple(surface.value(a, b)) for a, b in zip(us.ravel(), vs.ravel())])
+        size = max(float(np.ptp(theirs, axis=0).max()), 1e-300)
+        err = float(np.abs(ours - theirs).max())
+        if not err <= COPY_RTOL * size:
+            raise BSplineError("surface: the numpy evaluation differs from FreeCAD's by %.3g "
+                               "(size %.3g)" % (err, size))
 
 
 # rows per matrix product: cache-sized, and below OpenBLAS's threading threshold

@@ -79,7 +79,7 @@ class FaceReference:
         self.nurbs = None
         if vectorise and bspline.supports(self.surface):
             try:
-                self.nurbs = bspline.NurbsSurface.from_freecad(self.surface, box=self.box)
+                self.nurbs = bspline.from_freecad(self.surface, box=self.box)
             except bspline.BSplineError:
                 self.nurbs = None       # not read faithfully: FreeCAD answers instead
         self.grid_shape = self._grid_shape()

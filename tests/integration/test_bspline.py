@@ -304,11 +304,60 @@ def test_a_patch_point_without_normal_is_not_measured_at_180_degrees():
         assert np.isnan(normal[0, 0]) and normal[0, 1] < 1e-6, (vectorise, normal)
 
 
+def revolutions():
+    """Faces of revolution of each kind of profile that takes the numpy path, about a
+    tilted axis off the origin, over part of a turn and a whole one."""
+    bs = Part.BSplineCurve()
+    bs.interpolate([Vector(5, 0, 0), Vector(6, 1, 3), Vector(5.5, 0, 6), Vector(7, -1, 9)])
+    periodic = Part.BSplineCurve()
+    periodic.interpolate([Vector(8 + 2 * math.cos(a), 0.5 * math.sin(2 * a), 2 * math.sin(a))
+                          for a in np.linspace(0, 2 * math.pi, 7)[:-1]], PeriodicFlag=True)
+    arc = Part.ArcOfCircle(Part.Circle(Vector(3, 0, 2), Vector(0.2, 1, 0.1), 4.0), 0.3, 2.0)
+    ellipse = Part.Ellipse(Vector(12, 0, 0), Vector(9, 0, 1.5), Vector(9, 0, 0))   # in the xz plane
+    line = Part.LineSegment(Vector(4, 0, -2), Vector(7, 1, 5))
+    location, axis = Vector(0.5, -0.3, 0.2), Vector(0.1, 0.05, 1).normalize()
+    out = []
+    for curve, turn in ((bs, math.pi), (periodic, 2 * math.pi), (arc, 1.5), (ellipse, 2 * math.pi),
+                        (line, 2 * math.pi)):
+        surface = Part.SurfaceOfRevolution(curve, location, axis)
+        out.append(surface.toShape(0.2, 0.2 + turn, curve.FirstParameter, curve.LastParameter))
+    return out
+
+
+@pytest.mark.parametrize("k", range(5))
+def test_revolutions_evaluate_as_freecad_and_take_the_numpy_path(k):
+    """A SurfaceOfRevolution of a B-spline (open, periodic), arc, ellipse or line: its
+    profile evaluated with numpy and turned in closed form gives FreeCAD's point and
+    derivatives to second order, and the feet of points off it FreeCAD's distances
+    (the FreeCAD path cost 0.1 to 0.25 ms a point, this one some 15 us)."""
+    face = revolutions()[k]
+    surface = face.Surface
+    assert type(surface).__name__ == "SurfaceOfRevolution" and bspline.supports(surface)
+    ev = bspline.from_freecad(surface, box=face.ParameterRange)
+    rng = np.random.default_rng(20 + k)
+    u0, u1, v0, v1 = face.ParameterRange
+    u, v = rng.uniform(u0, u1, 60), rng.uniform(v0, v1, 60)
+    assert_agrees(ev.evaluate(u, v, 2), fc_derivatives(surface, u, v))
+    ref = FaceReference(face)
+    assert ref.vectorised
+    x, n = off_surface_points(face, np.random.default_rng(13), rows=10, per_row=6, offset=0.2)
+    d1, r1, a1 = ref.deviation(x, n)
+    size = face.BoundBox.DiagonalLength
+    exact = np.array([face.distToShape(Part.Vertex(Vector(*p)))[0] for p in x.reshape(-1, 3)])
+    assert np.abs(np.abs(d1.ravel()) - exact).max() <= RTOL * size
+    # (the FreeCAD path stops after fewer Gauss-Newton steps: 3e-5 deg apart on the ellipse)
+    d2, r2, a2 = FaceReference(face, vectorise=False).deviation(x, n)
+    assert np.abs(a1 - a2).max() <= 1e-4
+    both = np.isfinite(r2[:, 0])
+    assert np.allclose(r1[both, 0], r2[both, 0], rtol=1e-5)
+
+
 def test_other_surfaces_keep_the_freecad_path():
     curve = Part.BSplineCurve()
     curve.interpolate([Vector(5, 0, 0), Vector(6, 0, 3), Vector(5.5, 0, 6)])
-    face = Part.SurfaceOfRevolution(curve, Vector(0, 0, 0), Vector(0, 0, 1)).toShape(0.0, math.pi, 0.0, 1.0)
-    assert type(face.Surface).__name__ == "SurfaceOfRevolution"
+    base = Part.SurfaceOfExtrusion(curve, Vector(0, 1, 0))
+    face = Part.OffsetSurface(base, 0.5).toShape(0.0, 1.0, 0.0, 4.0)
+    assert type(face.Surface).__name__ == "OffsetSurface"
     ref = FaceReference(face)
     assert not ref.vectorised
     x, n = off_surface_points(face, np.random.default_rng(11), rows=3, per_row=4, offset=0.1)
@@ -413,16 +462,17 @@ def test_a_node_normal_against_all_its_neighbours_is_taken_from_inside():
     assert turned_node_normals(face, ids, uv, normals, (np.zeros((0, 3), int), quad)) == 0
 
 
-def test_freecad_path_crosses_the_seam_and_starts_off_the_tip():
-    """A revolved nose (models.bullet('ogive'): a SurfaceOfRevolution, FreeCAD's path):
+@pytest.mark.parametrize("vectorise", [False, True])
+def test_both_paths_cross_the_seam_and_start_off_the_tip(vectorise):
+    """A revolved nose (models.bullet('ogive'): a SurfaceOfRevolution of an arc):
     points just before the seam whose nearest start lies just after it, and points
     beside the tip whose nearest start is on the pole row, get their exact distance.
     (Clamped at the seam, patches lying on the face measured 3.1 deg and 0.012 mm; stopped
     on the pole row, 62 deg and 0.285 mm, the tip taken for the foot.)"""
     from NagataWB import models
     face = next(f for f in models.bullet("ogive").Faces if type(f.Surface).__name__ == "SurfaceOfRevolution")
-    ref = FaceReference(face)
-    assert not ref.vectorised
+    ref = FaceReference(face, vectorise=vectorise)
+    assert ref.vectorised == vectorise
     u0, u1, v0, v1 = face.ParameterRange
     rng = np.random.default_rng(12)
     seam_u = np.concatenate([rng.uniform(u1 - 0.05, u1, 20), rng.uniform(u0, u0 + 0.05, 20)])

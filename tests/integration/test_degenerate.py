@@ -41,16 +41,10 @@ def _self(name):
     return lambda: models.DEGENERATE[name]()
 
 
-SLOW_REASON = ("conversion at the defaults takes more than 150 s here (stopped), against "
-               "about 20 s for a small model: %s (/tmp/team/mesher_bugs.md, degenerate-2)")
-# the slowest cases run only with NAGATA_DEGENERATE_SLOW=1 (each takes minutes: verification of
-# faces on FreeCAD's evaluation path); they assert the correct behaviour, xfail until fixed
+# the slowest cases run only with NAGATA_DEGENERATE_SLOW=1 (each takes about a minute or
+# more); they assert the correct behaviour, xfail until fixed
 OPT_IN = pytest.mark.skipif(not os.environ.get("NAGATA_DEGENERATE_SLOW"),
                             reason="takes minutes; NAGATA_DEGENERATE_SLOW=1 runs it")
-
-
-def _slow(what):
-    return dict(xfail=SLOW_REASON % what, marks=(pytest.mark.slow, OPT_IN))
 
 
 # Expectations measured (seconds on the shared, loaded 2-core machine, whole test with its
@@ -69,8 +63,9 @@ CASES = {
     # the nose, a SurfaceOfRevolution meeting its axis at an angle: an apex of a free-form
     # face (collapsed quads at the tip, assemble.apex_poles); a free mesh has too few
     # elements round the tip to meet 0.1 deg there (2.4 deg measured), so the face is
-    # reported failed; everything else is checked (about 95 s; it was 255 s and 72.6 deg,
-    # the tip taken for the foot of points beside it)
+    # reported failed; everything else is checked (about 60 s since the nose is evaluated
+    # with numpy, 95 s before; it was 255 s and 72.6 deg, the tip taken for the foot of
+    # points beside it)
     "bullet_ogive": Case(closed=True, solid=_self("bullet_ogive"), exit_code=1, failed=(3,),
                          marks=(pytest.mark.slow,)),
     # measured: exit 0, but the sphere tip's patches cover 0.31 % less area than the CAD
@@ -85,9 +80,10 @@ CASES = {
                                 "tangent edge's curves being great-circle arcs (see above)"),
     # (was still in pass 4 at 119 s; 11 s now)
     "bspline_sphere": Case(closed=True, solid=_self("bspline_sphere")),
-    "bspline_revolution": Case(closed=False, **_slow(
-        "SurfaceOfRevolution face on FreeCAD's evaluation path: 170 s and face 1 reported "
-        "failed (measured with --runxfail, this session)")),
+    # a grid graded along the profile, uniform along the parallels, the surface evaluated
+    # with numpy (was a free mesh on FreeCAD's evaluation path: 145 s, 9 572 triangles,
+    # face 1 still failed at 0.13 deg; now about 4 s and 3 741 quads)
+    "bspline_revolution": Case(closed=False),
     # a grid graded along the profile, one element along the sweep (was a free mesh
     # verified for about 50 s a pass, over 150 s in all)
     "bspline_extrusion": Case(closed=False),
