@@ -476,7 +476,10 @@ class _Plan:
             if direction is not None:
                 along = [sizing.is_generator(self.edges[ei - 1], direction) for ei in sides]
             else:
-                along = [sizing.is_parallel(self.edges[ei - 1], *turn) for ei in sides]
+                # (a degenerate side is a parallel of radius 0: the tip of a revolved nose,
+                # a grid whose quads collapse there, as at a cone's apex)
+                along = [self.edges[ei - 1].Degenerated or sizing.is_parallel(self.edges[ei - 1], *turn)
+                         for ei in sides]
             if along not in ([True, False, True, False], [False, True, False, True]):
                 continue
             out[fi] = {"kind": "extrusion" if direction is not None else "revolution",
@@ -512,6 +515,8 @@ class _Plan:
             self.profiles[key] = {}
             for g in (ext["generators"] if ext["kind"] == "revolution" else ()):
                 edge = self.edges[g - 1]
+                if edge.Degenerated:
+                    continue
                 t, k = sizing.profile_curvature(edge)
                 self.profiles[key][g] = sizing.profile_spacing(edge.Length, t, k, self.options,
                                                                self.refinement[fi], floor)

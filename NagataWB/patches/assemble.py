@@ -91,6 +91,8 @@ def _normal_near(face, u, v):
 # distance to it: a quarter of it there)
 APEX_SPREAD_DEG = 10.0
 APEX_KEEP = 0.6
+# how far from the pole line to the ring node a ruling's normal at the pole is taken
+TIP_SHARE = 1e-3
 
 
 def apex_poles(face, ids, uv, normals, elements, poles):
@@ -98,10 +100,15 @@ def apex_poles(face, ids, uv, normals, elements, poles):
     no normal of its own; ids (n,), uv (n, 2), normals (n, 3) the face's nodes in that
     order, elements its tri and quad connectivity.  The normals of the nodes round a pole
     are compared with those a quarter of the way from the pole to each of them, on the
-    face's own (u, v) (towards the nearest point of the pole's degenerate edge)."""
+    face's own (u, v) (towards the nearest point of the pole's degenerate edge).
+
+    Returns {pole: {ring node: its ruling's normal at the pole}}: the face's normal
+    TIP_SHARE of the way from the pole line to the ring node (the limit along that
+    ruling; the ring node's own normal, taken before, missed it by the profile's turn
+    over the first ring: 0.31 deg on every tip patch of models.bullet('ogive'))."""
     ids = np.asarray(ids, np.int64)
     if not len(poles) or not len(ids):
-        return set()
+        return {}
     order = np.argsort(ids)
     lines = []                                     # the degenerate edges' p-curves in (u, v)
     for e in face.Edges:
@@ -114,7 +121,7 @@ def apex_poles(face, ids, uv, normals, elements, poles):
                 continue
             a, b = pc[0].value(pc[1]), pc[0].value(pc[2])
             lines.append((np.array([a.x, a.y]), np.array([b.x, b.y])))
-    out = set()
+    out = {}
     known = set(ids.tolist())
     for p in np.asarray(poles, np.int64).tolist():
         ring = set()
@@ -131,7 +138,7 @@ def apex_poles(face, ids, uv, normals, elements, poles):
         if spread <= APEX_SPREAD_DEG:
             continue
         # each ring node's nearest point on a pole line, then a quarter of the way in
-        near = []
+        near, feet = [], []
         for q in uv[rows]:
             best = None
             for a, b in lines:
@@ -141,12 +148,17 @@ def apex_poles(face, ids, uv, normals, elements, poles):
                 if best is None or np.linalg.norm(q - foot) < np.linalg.norm(q - best):
                     best = foot
             near.append(best + 0.25 * (q - best))
+            feet.append(best + TIP_SHARE * (q - best))
         try:
             inner = np.array([tuple(face.normalAt(float(u), float(v))) for u, v in near])
         except Exception:
             continue
         if _spread_deg(inner) > APEX_KEEP * spread:
-            out.add(p)
+            try:
+                tip = [tuple(face.normalAt(float(u), float(v))) for u, v in feet]
+            except Exception:     # (OCC refusing so near the pole: the ring's own normals)
+                tip = normals[rows]
+            out[p] = {int(r): _unit(np.array(n, float)) for r, n in zip(ring, tip)}
     return out
 
 
@@ -156,10 +168,12 @@ def _spread_deg(normals):
     return float(np.degrees(np.arccos(np.clip(np.asarray(normals) @ mean, -1.0, 1.0))).max())
 
 
-def _apex_pole_normals(conn, normals, at_apex):
+def _apex_pole_normals(conn, normals, at_apex, rulings=None):
     """Corner normals at free-form apex poles (at_apex (E, k) per corner): a collapsed
-    quad [P, B, C, P] takes B's normal at its first P and C's at its last (each ruling
-    its own, as on a cone); any other element the mean of its corners off the apex."""
+    quad [P, B, C, P] takes the normal of B's ruling at its first P and C's at its last
+    (each ruling its own, as on a cone; rulings {ring node: normal} from apex_poles, B's
+    own normal where it has none); any other element the mean of its corners off the
+    apex."""
     out = normals.copy()
     k = conn.shape[1]
     off = ~at_apex
@@ -175,6 +189,10 @@ def _apex_pole_normals(conn, normals, at_apex):
             side = nxt if j == 0 else prv
             ok = collapsed & off[:, side]
             out[ok, j] = normals[ok, side]
+            for row in np.flatnonzero(ok) if rulings else ():
+                ruling = rulings.get(int(conn[row, side]))
+                if ruling is not None:
+                    out[row, j] = ruling
     return out
 
 
@@ -484,7 +502,11 @@ class Assembly:
     def add_face(self, face_index, node_ids, normals, tri, quad, surface=None, apex_nodes=()):
         """node_ids (n,) the face's nodes, normals (n, 3) its oriented normals there;
         tri (T, 3) / quad (Q, 4) counter-clockwise about those normals; apex_nodes: the
-        free-form face's poles without a normal (apex_poles)."""
+        free-form face's poles without a normal (apex_poles: with a dict, also its ring
+        nodes' ruling normals)."""
+        rulings = {}
+        for ring in (apex_nodes.values() if isinstance(apex_nodes, dict) else ()):
+            rulings.update(ring)
         order = np.argsort(node_ids)
         self.faces[int(face_index)] = {
             "ids": np.asarray(node_ids, np.int64)[order],
@@ -492,7 +514,7 @@ class Assembly:
             "tri": np.asarray(tri, np.int64).reshape(-1, 3),
             "quad": np.asarray(quad, np.int64).reshape(-1, 4),
             "surface": surface,
-            "apex": np.array(sorted(apex_nodes), np.int64)}
+            "apex": np.array(sorted(apex_nodes), np.int64), "rulings": rulings}
 
     def _rows(self, face, node_ids):
         f = self.faces[face]
@@ -537,7 +559,7 @@ class Assembly:
         f = self.faces[face]
         normals = f["normals"][self._rows(face, conn.ravel())].reshape(conn.shape + (3,))
         if len(f["apex"]):
-            return _apex_pole_normals(conn, normals, np.isin(conn, f["apex"]))
+            return _apex_pole_normals(conn, normals, np.isin(conn, f["apex"]), f["rulings"])
         return _apex_fix(f["surface"], self.nodes, conn, normals, self.size)
 
     def build(self, source="", tolerance=None, faces=None, flip=False):

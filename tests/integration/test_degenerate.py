@@ -61,13 +61,11 @@ CASES = {
     # had a patch without normal at its circular outline (an ear), repaired in the mesher
     "bullet_cone": Case(closed=True, solid=_self("bullet_cone"), marks=(pytest.mark.slow,)),
     # the nose, a SurfaceOfRevolution meeting its axis at an angle: an apex of a free-form
-    # face (collapsed quads at the tip, assemble.apex_poles); a free mesh has too few
-    # elements round the tip to meet 0.1 deg there (2.4 deg measured), so the face is
-    # reported failed; everything else is checked (about 60 s since the nose is evaluated
-    # with numpy, 95 s before; it was 255 s and 72.6 deg, the tip taken for the foot of
-    # points beside it)
-    "bullet_ogive": Case(closed=True, solid=_self("bullet_ogive"), exit_code=1, failed=(3,),
-                         marks=(pytest.mark.slow,)),
+    # face, meshed as a grid like a cone (collapsed quads at the tip, each ruling with its
+    # own normal there, assemble.apex_poles): about 11 s, 1 296 patches, 0.093 deg. As a
+    # free mesh it had too few elements round the tip (2.4 deg, 95 s, failed); before
+    # that 72.6 deg, the tip taken for the foot of points beside it
+    "bullet_ogive": Case(closed=True, solid=_self("bullet_ogive")),
     # measured: exit 0, but the sphere tip's patches cover 0.31 % less area than the CAD
     # face (limit 0.1 %), the cone's 0.016 % more: along the tangent edge between them,
     # a circle of latitude, the curves follow the shared normals, i.e. great-circle arcs,
@@ -273,4 +271,11 @@ def test_a_revolved_nose_is_an_apex_and_a_sphere_s_pole_is_not():
         ids, uv, normals, tri = _pole_fan(face, pole_v, ring_v)
         assert assemble._spread_deg(normals[1:]) > assemble.APEX_SPREAD_DEG     # both rings spread
         found = assemble.apex_poles(face, ids, uv, normals, (tri, np.zeros((0, 4), np.int64)), [0])
-        assert found == expect, (type(face.Surface).__name__, pole_v)
+        assert set(found) == expect, (type(face.Surface).__name__, pole_v)
+        for ring_id, ruling in found.get(0, {}).items():
+            # each ring node's ruling keeps the normal the face has at the tip along it,
+            # not the ring node's own (the profile turns between the two)
+            u = uv[ring_id, 0]
+            tip = np.array(tuple(face.normalAt(u, pole_v - 1e-4 * (pole_v - ring_v))))
+            assert np.degrees(np.arccos(min(1.0, float(ruling @ tip)))) < 0.01
+            assert np.degrees(np.arccos(min(1.0, float(ruling @ normals[ring_id])))) > 0.1
