@@ -209,6 +209,20 @@ def _face_signatures(faces):
 
 # candidates kept per face while matching (most faces match one old face at cost ~0)
 MATCH_CANDIDATES = 8
+# weight of the normals' disagreement (0 to 2) in a match: decides only between faces
+# of one geometry, whose costs are otherwise equal to rounding
+TIE_COST = 1e-9
+
+
+def _signature_normals(faces):
+    """(F, 3) each face's oriented unit normal at a point of it (zeros where OCC has none)."""
+    out = np.zeros((len(faces), 3))
+    for k, face in enumerate(faces):
+        try:
+            out[k] = tuple(_oriented_normal(face)[1])
+        except Exception:     # (no normal there: no tie-break for this face)
+            pass
+    return out
 
 
 def _match_costs(new, old, size):
@@ -220,17 +234,41 @@ def _match_costs(new, old, size):
     return (centre + box) / size + area
 
 
+def _face_map(new_faces, old_faces, size):
+    """face_map[k] = 1-based number of the old face that new face k (0-based) is or comes
+    from: the very same face where preparation kept it (isSame: its own TShape, whatever
+    its orientation now), else by _match_faces among the old faces left.  Identity first:
+    two faces of one geometry have one signature (gmsh_ring.brep: a ring solid and the
+    ring-shaped cavity of another, face for face, with opposite normals; matched by
+    signature, four faces took their twins' numbers and turned inward)."""
+    by_hash = {}
+    for i, f in enumerate(old_faces, start=1):
+        by_hash.setdefault(f.hashCode(), []).append((i, f))
+    face_map = [next((i for i, g in by_hash.get(f.hashCode(), ()) if g.isSame(f)), None)
+                for f in new_faces]
+    rest = [k for k, m in enumerate(face_map) if m is None]
+    if rest:
+        left = sorted(set(range(1, len(old_faces) + 1)) - set(m for m in face_map if m is not None))
+        sub = _match_faces([new_faces[k] for k in rest], [old_faces[i - 1] for i in left], size)
+        for k, m in zip(rest, sub):
+            face_map[k] = None if m is None else left[m - 1]
+    return face_map
+
+
 def _match_faces(new_faces, old_faces, size):
     """face_map[k] = 1-based number of the old face that new face k (0-based) comes from.
 
     Sewing and reorienting keep the geometry of each face: match on centre of mass, area
     and bounding box; greedy by cost, one-to-one. (Each face's cheapest candidates first,
     in numpy: a Python loop over all pairs took 4.8 s for the 1 018 faces of
-    pyocc_11752.stp.)"""
+    pyocc_11752.stp.)  Faces of one geometry tie: among them the one whose normal points
+    the same way wins (a trace of cost; a face preparation turned still matches a face
+    with no twin)."""
     new, old = _face_signatures(new_faces), _face_signatures(old_faces)
     face_map = [None] * len(new)
     if not len(new) or not len(old):
         return face_map
+    new_n, old_n = _signature_normals(new_faces), _signature_normals(old_faces)
     used = np.zeros(len(old), bool)
     todo = np.arange(len(new))
     while len(todo):
@@ -242,7 +280,8 @@ def _match_faces(new_faces, old_faces, size):
         step = max(1, 2_000_000 // len(free))       # memory: step x free costs at once
         for start in range(0, len(todo), step):
             rows = todo[start:start + step]
-            cost = _match_costs(new[rows], old[free], size)
+            cost = _match_costs(new[rows], old[free], size) + \
+                TIE_COST * (1.0 - new_n[rows] @ old_n[free].T)
             best = np.argpartition(cost, k - 1, axis=1)[:, :k]
             pairs.append(np.stack([np.take_along_axis(cost, best, axis=1).ravel(),
                                    np.repeat(rows, k), free[best].ravel()], axis=1))
@@ -513,7 +552,8 @@ def prepare_checked(shape, tol, route="sewn"):
     needs_sew = in_shells < len(old_faces) or not shells_ok \
         or (n_open > 0 and len(shape.Shells) > 1)
 
-    work = shape.copy()
+    # (not a copy: the faces kept as they are stay the input's, mapped back by identity)
+    work = shape
     if needs_sew and route != "unsewn":
         sewn, extra = _sew(old_faces, tol, share=route == "sewn")
         info.update(extra)
@@ -541,7 +581,7 @@ def prepare_checked(shape, tol, route="sewn"):
         if info["sewn"]:
             # sewing picks the side of an open shell itself: keep the side that most of
             # the input's area pointed to
-            sh_map = _match_faces(sh.Faces, old_faces, size)
+            sh_map = _face_map(sh.Faces, old_faces, size)
             if None not in sh_map:
                 flipped_area = sum(old_faces[i - 1].Area
                                    for i in _flipped(sh.Faces, sh_map, old_faces))
@@ -564,7 +604,7 @@ def prepare_checked(shape, tol, route="sewn"):
     result = parts[0] if len(parts) == 1 else Part.Compound(parts)
 
     new_faces = result.Faces
-    face_map = _match_faces(new_faces, old_faces, size)
+    face_map = _face_map(new_faces, old_faces, size)
     if None in face_map:
         raise InternalError("shape: preparing it lost faces (cannot map them back)")
     reports = [edge_report(sh) for sh in result.Shells]

@@ -221,6 +221,31 @@ def test_import_freecad_returns_modules():
     assert fc is FreeCAD and part is Part
 
 
+def test_a_solid_and_the_cavity_it_fills_keep_their_own_faces():
+    """A ring and a block with a ring-shaped cavity of the same geometry (two solids,
+    face for face the same surfaces, opposite normals, not shared: gmsh_ring.brep is
+    such a file).  Preparation keeps every face the input's own, so none is reported
+    turned and each points as the file has it; matched by signature four faces took
+    their twins' numbers and their patches pointed into the material."""
+    ring = Part.makeCylinder(20, 10).cut(Part.makeCylinder(12, 10))
+    block = Part.makeBox(60, 60, 30, Vector(-30, -30, -10)).cut(ring)
+    shape = Part.Compound([ring.copy(), block])     # (a copy: the cut shares its faces)
+    faces = shape.Faces
+    twins = [(i, j) for i, f in enumerate(faces) for j, g in enumerate(faces)
+             if i < j and abs(f.Area - g.Area) < 1e-9 and f.CenterOfMass.isEqual(g.CenterOfMass, 1e-9)]
+    assert len(twins) == len(ring.Faces)
+    result, face_map, info = cad.prepare_shape(shape)
+    assert info["flipped_faces"] == [] and info["n_solids"] == 2
+    for k, face in enumerate(result.Faces):
+        old = faces[face_map[k] - 1]
+        assert face.isSame(old)
+        assert cad._normal_agrees(old, face), k
+    # rebuilt faces (copies: no identity) fall back to signatures, and twins are told
+    # apart by their normals
+    copies = [f.copy() for f in faces]
+    assert cad._match_faces(copies[::-1], faces, 100.0) == list(range(len(faces), 0, -1))
+
+
 def test_faces_are_matched_back_one_to_one_after_shuffling():
     """_match_faces maps rebuilt faces back to the input's numbers: the 123 faces of the
     impeller (116 congruent small planes among them) shuffled, and the 12 faces of two
