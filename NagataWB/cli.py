@@ -362,6 +362,11 @@ def run_convert(args):
     if os.path.exists(args.output) and not os.path.isdir(args.output):
         sys.stderr.write("nagata: error: %s: output exists and is not a folder\n" % args.output)
         return EXIT_INPUT
+    # the folders this run makes (the output and any missing parents), deepest first
+    created, folder = [], os.path.abspath(args.output)
+    while not os.path.exists(folder):
+        created.append(folder)
+        folder = os.path.dirname(folder)
     try:
         os.makedirs(args.output, exist_ok=True)
     except OSError as exc:
@@ -375,6 +380,12 @@ def run_convert(args):
         sys.stderr.write("nagata: error: inputs %s share the output name %s\n" % (" and ".join(clash[0]), _stem(clash[0][0])))
         return EXIT_INPUT
     results = _convert_isolated(args)
+    for folder in created:
+        # made here (early, so that an unwritable place fails before any work) and left
+        # empty: a bad input leaves nothing behind
+        if os.listdir(folder):
+            break
+        os.rmdir(folder)
     worst = 0
     summaries = []
     for inp, (code, summary, msg) in zip(args.inputs, results):

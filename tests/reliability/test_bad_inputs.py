@@ -80,8 +80,9 @@ def test_cli(name, corpus, cli_runs):
         if not name.startswith("option_"):
             assert len(err) == 1, err
             assert os.path.basename(entry.path).lower() in message, err[-1]
-        # nothing written, not even a hidden temporary
-        assert not os.path.exists(out) or _files_under(out) == [], _files_under(out)
+        # nothing written, not even a hidden temporary, nor the output folder the run
+        # would have made (option errors stop before it is made)
+        assert not os.path.exists(out), _files_under(out)
         return
     allowed = {"converted": (0,), "missed": (1,)}.get(entry.expect, (0, 1))
     assert proc.returncode in allowed, (proc.returncode, proc.stderr)
