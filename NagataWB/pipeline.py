@@ -10,6 +10,7 @@ source: a path (STEP/IGES/BREP), a Part.Shape, or a list of Part.Face.
 """
 import copy
 import dataclasses
+import functools
 import math
 import os
 import re
@@ -925,6 +926,7 @@ class _Plan:
 
     # ------------------------------------------------------------ patches
     def assemble(self, mesh, assemble):
+        from NagataWB.verification import bspline, verify
         nodes = self._nodes_on_faces(mesh)
         self.turned_normals = 0
         extra_nodes = []
@@ -966,7 +968,11 @@ class _Plan:
             nodes = np.concatenate([nodes] + extra_nodes)
         asm = assemble.Assembly(nodes, self.size)
         for fi, info, face, ids, uv, tri, quad in asm_faces:
-            normals = assemble.face_node_normals(face, info, nodes[ids], uv)
+            reference = None
+            if info.surface is None and bspline.supports(face.Surface):
+                # (made only if some node needs its foot: see face_node_normals)
+                reference = functools.partial(verify.FaceReference, face)
+            normals = assemble.face_node_normals(face, info, nodes[ids], uv, reference=reference)
             apex = set()
             if info.surface is None:
                 # (recognised surfaces give their own normals, defined everywhere they are)

@@ -42,8 +42,10 @@ def _unit(v):
     return np.divide(v, n, out=np.zeros_like(v), where=n > 0)
 
 
-def face_node_normals(face, info, points, uv):
-    """Oriented unit normals of one CAD face at points (n, 3), uv (n, 2) its parameters."""
+def face_node_normals(face, info, points, uv, reference=None):
+    """Oriented unit normals of one CAD face at points (n, 3), uv (n, 2) its parameters.
+    reference: a function making the face's verify.FaceReference, called if a node
+    needs its foot (its numpy path finds the feet of all such nodes at once)."""
     if info.surface is not None:
         return info.surface.normal(points)
     import FreeCAD
@@ -55,7 +57,17 @@ def face_node_normals(face, info, points, uv):
     back = faceeval.values(face, uv)
     off = np.linalg.norm(back - points, axis=1)
     tol = 1e-7 * max(face.BoundBox.DiagonalLength, 1e-300)
-    for k in np.flatnonzero(off > tol):
+    away = np.flatnonzero(off > tol)
+    feet = reference().feet_from(points[away], uv[away, 0], uv[away, 1]) \
+        if reference is not None and len(away) else None
+    if feet is not None:
+        # (OCC's Surface.parameter costs some 3.6 ms a node on a B-spline: 136 of
+        # occt_linkrods.step's 183 s went there, its faces' edges off their surfaces)
+        u, v, foot = feet
+        better = np.linalg.norm(foot - points[away], axis=1) < off[away]
+        uv[away[better]] = np.stack([u[better], v[better]], axis=1)
+        away = away[:0]
+    for k in away:
         try:
             u, v = face.Surface.parameter(FreeCAD.Vector(*points[k]))
         except Exception:     # OCC finding no projection: keep the p-curve's

@@ -289,6 +289,19 @@ class FaceReference:
             active = active[~done]
         return u, v, done0, out
 
+    def feet_from(self, pts, u, v):
+        """Numpy path: (u, v, foot points) of points (P, 3) by Gauss-Newton from their
+        given (u, v), each (P,) (a node's own parameters, near its foot); None on the
+        FreeCAD path."""
+        if self.nurbs is None:
+            return None
+        pts = np.asarray(pts, float).reshape(-1, 3)
+        u, v = np.array(u, float), np.array(v, float)
+        first = self.nurbs.evaluate(u, v, 1)
+        u, v, done0, ev = self.project_many(pts, u, v, first)
+        foot = np.where(done0[:, None], first[0], ev[0])
+        return u, v, foot
+
     def _min_radius(self, u, v):
         try:
             kmax = max(abs(self.surface.curvature(u, v, "Max")), abs(self.surface.curvature(u, v, "Min")))

@@ -484,3 +484,28 @@ def test_both_paths_cross_the_seam_and_start_off_the_tip(vectorise):
                   for (a, b), o in zip(uv, offset)])
     d, _, _ = ref.deviation(x[:, None, :], np.zeros((len(x), 1, 3)))
     assert np.abs(d[:, 0] - offset).max() <= 1e-7
+
+
+def test_node_normals_at_the_feet_of_nodes_off_their_parameters_agree_on_both_paths():
+    """assemble.face_node_normals: nodes whose (u, v) lies elsewhere than the node (a
+    p-curve off its edge) take the normal at their own foot, found by the face's numpy
+    FaceReference all at once or by OCC's Surface.parameter node by node (3.6 ms a node
+    on a B-spline: 136 of occt_linkrods.step's 183 s); both give the same normals."""
+    from NagataWB import models
+    from NagataWB.cadinput import recognize
+    from NagataWB.patches import assemble
+    face = models.bspline_sheet().Faces[0]
+    info = recognize.recognize(face)
+    assert info.surface is None
+    u0, u1, v0, v1 = face.ParameterRange
+    rng = np.random.default_rng(4)
+    uv = np.stack([rng.uniform(u0, u1, 200), rng.uniform(v0, v1, 200)], axis=1)
+    # the nodes lie on the face a little way from where their (u, v) points
+    shifted = uv + rng.normal(scale=0.01 * (u1 - u0), size=uv.shape)
+    shifted = np.clip(shifted, [u0, v0], [u1, v1])
+    points = np.array([tuple(face.valueAt(a, b)) for a, b in shifted])
+    occ = assemble.face_node_normals(face, info, points, uv)
+    fast = assemble.face_node_normals(face, info, points, uv, reference=lambda: FaceReference(face))
+    exact = np.array([tuple(face.normalAt(a, b)) for a, b in shifted])
+    assert np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", fast, exact), -1, 1))).max() < 1e-5
+    assert np.degrees(np.arccos(np.clip(np.einsum("ij,ij->i", occ, exact), -1, 1))).max() < 1e-4
