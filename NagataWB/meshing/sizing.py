@@ -146,9 +146,18 @@ def face_element_size(info, steps):
 
 
 def face_normals_at(face, info, points):
-    """Oriented normals of a face at points on it (its boundary, say)."""
+    """Oriented normals of a face at points on it (its boundary, say); NaN where the
+    face has none."""
     if info.surface is not None:
         return info.surface.normal(points)
+    from NagataWB.verification import bspline
+    if bspline.supports(face.Surface) and len(points):
+        # all the feet at once on the numpy path (OCC's Surface.parameter point by point
+        # took 9.4 s of occt_linkrods.step's sizing)
+        from NagataWB.verification.verify import FaceReference
+        ref = FaceReference(face)
+        if ref.vectorised:
+            return np.array(ref.foot(np.asarray(points, float).reshape(-1, 3))[3], float)
     import FreeCAD
     out = np.full((len(points), 3), np.nan)
     for k, p in enumerate(points):
