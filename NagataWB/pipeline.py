@@ -417,12 +417,13 @@ class _Plan:
         self.mesh_cache = FaceMeshCache()   # faces unchanged since the last pass keep their mesh
         # free-form faces: meshed freely (triangles) at the sizes their curvature asks for,
         # a size map refined where the patches miss (sizing.freeform_size_map)
-        # free-form faces swept along a straight line: grids graded along the profile
-        # (sizing.extrusion_direction), the rest meshed freely with a size map
-        self.extrusions = self._extrusions()
-        self.profile_edges = {ei for ext in self.extrusions.values() for ei in ext["profiles"]} | \
-            {ei for ext in self.extrusions.values() if ext["kind"] == "revolution" for ei in ext["generators"]}
-        self.sweep_edges = {ei for ext in self.extrusions.values() if ext["kind"] == "extrusion"
+        # free-form faces swept along a straight line or turned about an axis: grids
+        # graded along the profile (sizing.extrusion_direction, revolution_axis), the
+        # rest meshed freely with a size map
+        self.swept = self._swept_faces()
+        self.profile_edges = {ei for ext in self.swept.values() for ei in ext["profiles"]} | \
+            {ei for ext in self.swept.values() if ext["kind"] == "revolution" for ei in ext["generators"]}
+        self.sweep_edges = {ei for ext in self.swept.values() if ext["kind"] == "extrusion"
                             for ei in ext["generators"]}
         self.profiles = {}       # (face, refinement) -> {profile edge: its spacing profile}
         # zero-area faces beside real ones (CAD debris) and inner walls between solids:
@@ -433,7 +434,7 @@ class _Plan:
         self.inner = {fi for fi, (kind, _) in self.left_out.items() if kind == "inner"}
         self.offsets = {}        # face -> boundary_offset, once (its edges do not change)
         self.size_maps = {fi: None for fi, info in enumerate(infos, start=1)
-                          if info.surface is None and fi not in self.extrusions
+                          if info.surface is None and fi not in self.swept
                           and fi not in self.left_out}
         self.unstructured |= set(self.size_maps)
         self.patch_errors = {}   # free-form face -> (patch centres, worst tolerance ratio per patch)
@@ -453,7 +454,7 @@ class _Plan:
         self.measured_key = {}
         self.patch_counts = {}
 
-    def _extrusions(self):
+    def _swept_faces(self):
         """{face: {kind, direction, generators, profiles}} of the free-form faces swept
         along a line ("extrusion": generators along the sweep, one element) or turned
         about an axis ("revolution": generators are the parallels, sized by the circle
@@ -509,25 +510,21 @@ class _Plan:
         lines run along it.  Each parallel is spaced by its own curvature (the same
         angle per element at any radius)."""
         from NagataWB.meshing import sizing
-        ext = self.extrusions[fi]
+        ext = self.swept[fi]
         key = (fi, self.refinement[fi])
         floor = sizing.MIN_SIZE_FRACTION * self.faces[fi - 1].BoundBox.DiagonalLength
         if key not in self.profiles:
-            self.profiles[key] = {}
-            for g in (ext["generators"] if ext["kind"] == "revolution" else ()):
-                edge = self.edges[g - 1]
-                if edge.Degenerated:
-                    continue
-                t, k = sizing.profile_curvature(edge)
-                self.profiles[key][g] = sizing.profile_spacing(edge.Length, t, k, self.options,
-                                                               self.refinement[fi], floor)
+            def own(ei):
+                """The spacing of an edge by its own curvature alone."""
+                edge = self.edges[ei - 1]
+                return sizing.profile_spacing(edge.Length, *sizing.profile_curvature(edge),
+                                              self.options, self.refinement[fi], floor)
+            self.profiles[key] = {g: own(g) for g in ext["generators"]
+                                  if ext["kind"] == "revolution" and not self.edges[g - 1].Degenerated}
             if len(ext["profiles"]) == 1:
                 # one meridian, the seam of a whole turn
                 (a,) = ext["profiles"]
-                edge = self.edges[a - 1]
-                t, k = sizing.profile_curvature(edge)
-                self.profiles[key][a] = sizing.profile_spacing(edge.Length, t, k, self.options,
-                                                               self.refinement[fi], floor)
+                self.profiles[key][a] = own(a)
             else:
                 a, b = sorted(ext["profiles"])
                 ea, eb = self.edges[a - 1], self.edges[b - 1]
@@ -595,10 +592,10 @@ class _Plan:
         self.own_requests = own = {}     # (face, edge) -> what the face's own rule asks
         for fi, info in enumerate(self.infos, start=1):
             sz = self.sizings[fi]
-            steps = {} if fi in self.extrusions else \
+            steps = {} if fi in self.swept else \
                 {k: v / self.refinement[fi] for k, v in sizing.face_steps(info, sz).items()}
             smap = self._size_map(fi) if fi in self.size_maps else None
-            ext = self.extrusions.get(fi)
+            ext = self.swept.get(fi)
             for ei in self.face_edges[fi]:
                 pts = self.edge_samples.get(ei)
                 if pts is None or fi in self.left_out:
@@ -1268,7 +1265,7 @@ class _Plan:
                 # doubling each pass for 1 % of gain blew fusee's cylinder 79 up to
                 # 341 916 patches): stop refining
                 self.frozen.add(fi)
-            if folded and fi in self.extrusions:
+            if folded and fi in self.swept:
                 # a fold on an extrusion's grid is the file's (edges far off the face, as
                 # at gmsh_mesh_T106_V3's trailing edge): refining only crowds the faces
                 # beside it, whose meshes then fold too
@@ -1310,7 +1307,7 @@ class _Plan:
             # estimate
             if fi in self.unstructured:
                 continue
-            ext = self.extrusions.get(fi, {})
+            ext = self.swept.get(fi, {})
             sweep = ext.get("generators", ()) if ext.get("kind") == "extrusion" else ()
             for ei in set(self.face_edges[fi]):
                 if ei in sweep:
