@@ -382,6 +382,7 @@ class _Plan:
                              if not e.Degenerated}
         self.sizings = {i: sizing.size_face(info, options) for i, info in enumerate(infos, start=1)}
         self.smooth_deg = 0.5 if options.normal_deg is None else min(0.5, 0.5 * options.normal_deg)
+        self.numpy_references = {}   # face -> FaceReference on the numpy path (or None), once
         self.sharp_requests = self._sharp_edge_requests()
         from NagataWB.meshing import mesher
         self.cusps = {}          # face -> corner points where its boundary edges are tangent
@@ -575,7 +576,8 @@ class _Plan:
                                                     [self.infos[faces[0] - 1]], self.options,
                                                     outline=True)
                 continue
-            normals = [sizing.face_normals_at(self.faces[f - 1], self.infos[f - 1], pts) for f in faces]
+            normals = [sizing.face_normals_at(self.faces[f - 1], self.infos[f - 1], pts,
+                                              reference=self._numpy_reference(f)) for f in faces]
             # (NaN where a face has no normal: those points say nothing)
             worst = max(float(np.nanmax(np.append(angle_deg(a, b), 0.0)))
                         for i, a in enumerate(normals) for b in normals[i + 1:])
@@ -923,7 +925,7 @@ class _Plan:
 
     # ------------------------------------------------------------ patches
     def assemble(self, mesh, assemble):
-        from NagataWB.verification import bspline, verify
+        from NagataWB.verification import bspline
         nodes = self._nodes_on_faces(mesh)
         self.turned_normals = 0
         extra_nodes = []
@@ -965,10 +967,9 @@ class _Plan:
             nodes = np.concatenate([nodes] + extra_nodes)
         asm = assemble.Assembly(nodes, self.size)
         for fi, info, face, ids, uv, tri, quad in asm_faces:
-            reference = None
-            if info.surface is None and bspline.supports(face.Surface):
-                # (made only if some node needs its foot: see face_node_normals)
-                reference = functools.partial(verify.FaceReference, face)
+            # (made only if some node needs its foot: see face_node_normals)
+            reference = functools.partial(self._numpy_reference, fi) \
+                if info.surface is None and bspline.supports(face.Surface) else None
             normals = assemble.face_node_normals(face, info, nodes[ids], uv, reference=reference)
             apex = set()
             if info.surface is None:
@@ -1315,6 +1316,19 @@ class _Plan:
                 if ei in self.used_counts and type(self.edges[ei - 1].Curve).__name__ != "Line":
                     self.count_floor[ei] = max(self.count_floor.get(ei, 1),
                                                int(math.ceil(self.used_counts[ei] * factor - 1e-9)))
+
+    def _numpy_reference(self, fi):
+        """Face fi's verify.FaceReference if its surface is evaluated with numpy, else
+        None; made once per face (not once per edge and face that asks), and used only
+        for feet of points, not for verification (whose references remember feet
+        between calls)."""
+        if fi not in self.numpy_references:
+            from NagataWB.verification import bspline, verify
+            ref = None
+            if self.infos[fi - 1].surface is None and bspline.supports(self.faces[fi - 1].Surface):
+                ref = verify.FaceReference(self.faces[fi - 1], remember=False)
+            self.numpy_references[fi] = ref if ref is not None and ref.vectorised else None
+        return self.numpy_references[fi]
 
     def _boundary_offset_once(self, fi):
         """boundary_offset(fi), computed once per face (its edges do not change)."""

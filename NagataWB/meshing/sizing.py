@@ -145,19 +145,15 @@ def face_element_size(info, steps):
     return min(lengths) if lengths else None
 
 
-def face_normals_at(face, info, points):
+def face_normals_at(face, info, points, reference=None):
     """Oriented normals of a face at points on it (its boundary, say); NaN where the
-    face has none."""
+    face has none.  reference: the face's verify.FaceReference on the numpy path, if
+    the caller keeps one (all the feet at once: OCC's Surface.parameter point by point
+    took 7.3 s of occt_linkrods.step's sizing)."""
     if info.surface is not None:
         return info.surface.normal(points)
-    from NagataWB.verification import bspline
-    if bspline.supports(face.Surface) and len(points):
-        # all the feet at once on the numpy path (OCC's Surface.parameter point by point
-        # took 9.4 s of occt_linkrods.step's sizing)
-        from NagataWB.verification.verify import FaceReference
-        ref = FaceReference(face)
-        if ref.vectorised:
-            return np.array(ref.foot(np.asarray(points, float).reshape(-1, 3))[3], float)
+    if reference is not None and reference.vectorised and len(points):
+        return np.array(reference.foot(np.asarray(points, float).reshape(-1, 3))[3], float)
     import FreeCAD
     out = np.full((len(points), 3), np.nan)
     for k, p in enumerate(points):

@@ -44,8 +44,8 @@ def _unit(v):
 
 def face_node_normals(face, info, points, uv, reference=None):
     """Oriented unit normals of one CAD face at points (n, 3), uv (n, 2) its parameters.
-    reference: a function making the face's verify.FaceReference, called if a node
-    needs its foot (its numpy path finds the feet of all such nodes at once)."""
+    reference: a function giving the face's verify.FaceReference (or None), called if a
+    node needs its foot (its numpy path finds the feet of all such nodes at once)."""
     if info.surface is not None:
         return info.surface.normal(points)
     import FreeCAD
@@ -58,8 +58,8 @@ def face_node_normals(face, info, points, uv, reference=None):
     off = np.linalg.norm(back - points, axis=1)
     tol = 1e-7 * max(face.BoundBox.DiagonalLength, 1e-300)
     away = np.flatnonzero(off > tol)
-    feet = reference().feet_from(points[away], uv[away, 0], uv[away, 1]) \
-        if reference is not None and len(away) else None
+    ref = reference() if reference is not None and len(away) else None
+    feet = ref.feet_from(points[away], uv[away, 0], uv[away, 1]) if ref is not None else None
     if feet is not None:
         # (OCC's Surface.parameter costs some 3.6 ms a node on a B-spline: 136 of
         # occt_linkrods.step's 183 s went there, its faces' edges off their surfaces)
