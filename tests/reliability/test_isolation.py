@@ -79,7 +79,7 @@ def test_t106_gets_past_preparation_through_the_command(tmp_path):
     assert proc.returncode == 3, proc.stderr
     assert len(err) == 1 and T106 in err[0] and "while recognising 8 faces" in err[0], err
     assert "crashed (signal 11, SIGSEGV)" in err[0], err
-    assert os.listdir(out) == []
+    assert not os.path.exists(out)       # nothing written, not even the folder it made
 
 
 @pytest.mark.parametrize("path", [SEWFACES, HAMMER, T106])
@@ -200,7 +200,7 @@ def test_prep_crash_without_a_route_is_exit_3(fault, words, samples, tmp_path):
     err = _lines(proc.stderr)
     assert proc.returncode == 3, proc.stderr
     assert len(err) == 1 and samples["cone"] in err[0] and words in err[0], err
-    assert os.listdir(out) == []
+    assert not os.path.exists(out)       # nothing written, not even the folder it made
 
 
 @pytest.mark.parametrize("stage", ["meshing", "verifying", "writing"])
