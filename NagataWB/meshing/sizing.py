@@ -416,7 +416,11 @@ def map_sizes(size_map, points, neighbours=MAP_NEIGHBOURS):
     d, i = cKDTree(size_map[:, :3]).query(pts, k=k)
     d, i = d.reshape(len(pts), k), i.reshape(len(pts), k)
     h = size_map[i, 3]
-    w = 1.0 / np.maximum(d, 1e-12 * np.maximum(d.max(axis=1, keepdims=True), 1e-300)) ** 2
+    # distances relative to each query's farthest neighbour: finite weights also where
+    # all its neighbours lie on it (map points at a collapsed pole: 1 / 0**2 made NaN)
+    scale = d.max(axis=1, keepdims=True)
+    dn = np.divide(d, scale, out=np.zeros_like(d), where=scale > 0)
+    w = 1.0 / np.maximum(dn, 1e-12) ** 2
     return (w * h).sum(axis=1) / w.sum(axis=1)
 
 

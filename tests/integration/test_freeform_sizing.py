@@ -317,3 +317,30 @@ def test_a_face_whose_miss_is_the_file_s_gap_is_frozen_once_refining_does_not_lo
         plan.patch_errors[1] = (centres, np.array([ratio, 2.0, 2.0, 0.5, 0.5]))
         plan.refine({1: ratio})
     assert (1 in plan.frozen) is (lift > 0)
+
+
+def test_a_size_map_whose_points_meet_at_a_pole_gives_finite_sizes():
+    """map_sizes at a point where all its nearest map points lie (a B-spline face whose
+    first row of poles is one point: its samples there coincide) is their mean, not NaN:
+    NaN sizes crashed the conversion of such a face (internal error, exit 3)."""
+    smap = np.array([[0.0, 0.0, 0.0, 2.0]] * 4 + [[1.0, 0.0, 0.0, 4.0], [0.0, 1.0, 0.0, 4.0]])
+    h = sizing.map_sizes(smap, np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.9, 0.1, 0.0]]))
+    assert np.all(np.isfinite(h))
+    assert h[0] == pytest.approx(2.0, rel=1e-9) and h[1] == pytest.approx(4.0, rel=1e-9)
+    assert 2.0 < h[2] < 4.0
+
+
+def test_a_bspline_face_with_a_side_collapsed_to_a_point_converts():
+    """A degree-2 B-spline face whose first row of poles is one point (a triangular
+    free-form patch): converted, its one face covered, exit 0 or 1 with a reason."""
+    from fc import Vector as V
+    from NagataWB.pipeline import convert
+    rows = [[V(0, 0, 0)] * 3, [V(10, -10, 3), V(12, 0, 5), V(10, 10, 3)],
+            [V(20, -15, 0), V(24, 0, 2), V(20, 15, 0)]]
+    s = Part.BSplineSurface()
+    s.buildFromPolesMultsKnots(rows, [3, 3], [3, 3], [0.0, 1.0], [0.0, 1.0], False, False, 2, 2)
+    face = s.toShape()
+    result = convert(face, Options())
+    record = result.report["faces"][0]
+    assert result.exit_code in (0, 1) and record["patches"] > 0
+    assert record["status"] == "ok" or record.get("reason"), record
