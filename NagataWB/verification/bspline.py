@@ -147,21 +147,10 @@ class NurbsSurface:
         _, _, v0, v1 = box
         if not (np.isfinite(v0) and np.isfinite(v1) and v1 > v0):
             raise BSplineError("surface: extrusion over an empty or unbounded v range [%g, %g]" % (v0, v1))
-        curve = surface.BasisCurve
-        period = None
-        if type(curve).__name__ == "BezierCurve":
-            knots = np.repeat([0.0, 1.0], curve.Degree + 1)
-        else:
-            if curve.isPeriodic():
-                period = curve.period()
-                curve = curve.copy()
-                curve.setNotPeriodic()
-            knots = np.repeat(curve.getKnots(), curve.getMultiplicities())
-        poles = np.array([tuple(p) for p in curve.getPoles()], dtype=float)
-        weights = np.array(curve.getWeights(), dtype=float)
+        poles, weights, knots, degree, period = _curve_poles(surface.BasisCurve)
         d = np.array(tuple(surface.Direction), dtype=float)
         net = np.stack([poles + v0 * d, poles + v1 * d], axis=1)
-        return cls(net, np.stack([weights, weights], axis=1), knots, [v0, v0, v1, v1], curve.Degree, 1, period, None)
+        return cls(net, np.stack([weights, weights], axis=1), knots, [v0, v0, v1, v1], degree, 1, period, None)
 
     def check_against(self, surface, n=5, box=None):
         """Raise BSplineError unless this agrees with the FreeCAD surface on an n x n grid
@@ -270,6 +259,23 @@ class NurbsSurface:
         return out
 
 
+def _curve_poles(curve):
+    """(poles (n, 3), weights (n,), flat knots, degree, period or None) of a B-spline or
+    Bezier curve (a periodic one read from a non-periodic copy over one period)."""
+    period = None
+    if type(curve).__name__ == "BezierCurve":
+        knots = np.repeat([0.0, 1.0], curve.Degree + 1)
+    else:
+        if curve.isPeriodic():
+            period = curve.period()
+            curve = curve.copy()
+            curve.setNotPeriodic()
+        knots = np.repeat(curve.getKnots(), curve.getMultiplicities())
+    poles = np.array([tuple(p) for p in curve.getPoles()], dtype=float)
+    weights = np.array(curve.getWeights(), dtype=float)
+    return poles, weights, knots, curve.Degree, period
+
+
 class ProfileCurve:
     """A FreeCAD curve C(t) with C' and C'' at arrays of t, in its own parameter: a
     B-spline or Bezier curve through NurbsSurface (a surface of degree 1 across whose two
@@ -286,18 +292,9 @@ class ProfileCurve:
         self.domain = (-np.inf, np.inf)
         value = lambda t: np.array(tuple(curve.value(t)), dtype=float)
         if kind in ("BSplineCurve", "BezierCurve"):
-            if kind == "BezierCurve":
-                knots = np.repeat([0.0, 1.0], curve.Degree + 1)
-            else:
-                if curve.isPeriodic():
-                    self.period = curve.period()
-                    curve = curve.copy()
-                    curve.setNotPeriodic()
-                knots = np.repeat(curve.getKnots(), curve.getMultiplicities())
-            poles = np.array([tuple(p) for p in curve.getPoles()], dtype=float)
-            weights = np.array(curve.getWeights(), dtype=float)
+            poles, weights, knots, degree, self.period = _curve_poles(curve)
             self.nurbs = NurbsSurface(np.stack([poles, poles], axis=1), np.stack([weights, weights], axis=1),
-                                      knots, [0.0, 0.0, 1.0, 1.0], curve.Degree, 1, self.period, None)
+                                      knots, [0.0, 0.0, 1.0, 1.0], degree, 1, self.period, None)
             self.domain = self.nurbs.domain[0]
             self.kind = "nurbs"
         elif kind in ("Line", "LineSegment"):
