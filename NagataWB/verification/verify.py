@@ -39,11 +39,12 @@ class FaceReference:
 
     Projection by Gauss-Newton on the face's surface from the nearest point of a sample
     grid over the face's parameter box, clamped to that box.  B-spline and Bezier
-    surfaces (most free-form CAD faces) and extrusions of B-spline or Bezier curves are
-    evaluated with numpy (NagataWB.verification.bspline): the
-    whole array of points is projected at once, and the radius of curvature is the one
-    at each point's own foot.  Other surfaces (offset, revolved free-form curves, ...) go
-    through FreeCAD one point at a time: OCC's own Surface.parameter() costs about 2 ms
+    surfaces (most free-form CAD faces), extrusions of B-spline or Bezier curves and
+    revolutions of B-spline, Bezier, line, circle or ellipse profiles are evaluated with
+    numpy (NagataWB.verification.bspline): the whole array of points is projected at
+    once, and the radius of curvature is the one at each point's own foot.  Other
+    surfaces (offsets, revolutions of other curves, ...) go through FreeCAD one point at
+    a time: OCC's own Surface.parameter() costs about 2 ms
     per point on a B-spline, that loop about 180 us, the numpy path about 7 us (CPU time
     per point 0.01 mm off a U-channel bend, measured on a loaded 2-core machine).
 
