@@ -156,15 +156,8 @@ class NurbsSurface:
         """Raise BSplineError unless this agrees with the FreeCAD surface on an n x n grid
         over its parameter bounds, or the box (u0, u1, v0, v1) given (the unperiodic copy
         and the knot reading)."""
-        u0, u1, v0, v1 = surface.bounds() if box is None else box
-        us, vs = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
-        ours = self.evaluate(us.ravel(), vs.ravel(), 0)[0]
-        theirs = np.array([tuple(surface.value(a, b)) for a, b in zip(us.ravel(), vs.ravel())])
-        size = max(float(np.ptp(self.poles.reshape(-1, 3), axis=0).max()), 1e-300)
-        err = float(np.abs(ours - theirs).max())
-        if not err <= COPY_RTOL * size:
-            raise BSplineError("surface: the numpy evaluation differs from FreeCAD's by %.3g "
-                               "(size %.3g)" % (err, size))
+        _check_values(self, surface, surface.bounds() if box is None else box, n,
+                      float(np.ptp(self.poles.reshape(-1, 3), axis=0).max()))
 
     def wrap(self, u, v):
         """Parameters of periodic directions moved into the evaluated period."""
@@ -373,17 +366,25 @@ class RevolutionSurface:
     def check_against(self, surface, n=5, box=None):
         """Raise BSplineError unless this agrees with FreeCAD on an n x n grid of the box
         (u0, u1, v0, v1), by default the surface's bounds."""
-        u0, u1, v0, v1 = surface.bounds() if box is None else box
-        if not all(np.isfinite((u0, u1, v0, v1))):
+        box = surface.bounds() if box is None else box
+        if not all(np.isfinite(box)):
             raise BSplineError("surface: revolution over an unbounded box")
-        us, vs = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
-        ours = self.evaluate(us.ravel(), vs.ravel(), 0)[0]
-        theirs = np.array([tuple(surface.value(a, b)) for a, b in zip(us.ravel(), vs.ravel())])
-        size = max(float(np.ptp(theirs, axis=0).max()), 1e-300)
-        err = float(np.abs(ours - theirs).max())
-        if not err <= COPY_RTOL * size:
-            raise BSplineError("surface: the numpy evaluation differs from FreeCAD's by %.3g "
-                               "(size %.3g)" % (err, size))
+        _check_values(self, surface, box, n)
+
+
+def _check_values(ours, surface, box, n, size=None):
+    """Raise BSplineError unless evaluator `ours` gives FreeCAD's points on an n x n grid
+    of the box (u0, u1, v0, v1), within COPY_RTOL of size (default: FreeCAD's points'
+    extent)."""
+    u0, u1, v0, v1 = box
+    us, vs = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
+    mine = ours.evaluate(us.ravel(), vs.ravel(), 0)[0]
+    theirs = np.array([tuple(surface.value(a, b)) for a, b in zip(us.ravel(), vs.ravel())])
+    size = max(float(np.ptp(theirs, axis=0).max()) if size is None else size, 1e-300)
+    err = float(np.abs(mine - theirs).max())
+    if not err <= COPY_RTOL * size:
+        raise BSplineError("surface: the numpy evaluation differs from FreeCAD's by %.3g "
+                           "(size %.3g)" % (err, size))
 
 
 # rows per matrix product: cache-sized, and below OpenBLAS's threading threshold

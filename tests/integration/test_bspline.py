@@ -304,6 +304,18 @@ def test_a_patch_point_without_normal_is_not_measured_at_180_degrees():
         assert np.isnan(normal[0, 0]) and normal[0, 1] < 1e-6, (vectorise, normal)
 
 
+def numpy_path_distances_are_exact(face, seed):
+    """Points off the face (10 rows of 6) and their deviation on the numpy path, whose
+    distances are checked against OCC's exact ones: (x, n, (d, radial, normal))."""
+    ref = FaceReference(face)
+    assert ref.vectorised
+    x, n = off_surface_points(face, np.random.default_rng(seed), rows=10, per_row=6, offset=0.2)
+    deviation = ref.deviation(x, n)
+    exact = np.array([face.distToShape(Part.Vertex(Vector(*p)))[0] for p in x.reshape(-1, 3)])
+    assert np.abs(np.abs(deviation[0].ravel()) - exact).max() <= RTOL * face.BoundBox.DiagonalLength
+    return x, n, deviation
+
+
 def revolutions():
     """Faces of revolution of each kind of profile that takes the numpy path, about a
     tilted axis off the origin, over part of a turn and a whole one."""
@@ -338,13 +350,7 @@ def test_revolutions_evaluate_as_freecad_and_take_the_numpy_path(k):
     u0, u1, v0, v1 = face.ParameterRange
     u, v = rng.uniform(u0, u1, 60), rng.uniform(v0, v1, 60)
     assert_agrees(ev.evaluate(u, v, 2), fc_derivatives(surface, u, v))
-    ref = FaceReference(face)
-    assert ref.vectorised
-    x, n = off_surface_points(face, np.random.default_rng(13), rows=10, per_row=6, offset=0.2)
-    d1, r1, a1 = ref.deviation(x, n)
-    size = face.BoundBox.DiagonalLength
-    exact = np.array([face.distToShape(Part.Vertex(Vector(*p)))[0] for p in x.reshape(-1, 3)])
-    assert np.abs(np.abs(d1.ravel()) - exact).max() <= RTOL * size
+    x, n, (d1, r1, a1) = numpy_path_distances_are_exact(face, 13)
     # (the FreeCAD path stops after fewer Gauss-Newton steps: 3e-5 deg apart on the ellipse)
     d2, r2, a2 = FaceReference(face, vectorise=False).deviation(x, n)
     assert np.abs(a1 - a2).max() <= 1e-4
@@ -420,15 +426,10 @@ def test_extrusion_of_a_bspline_curve_takes_the_numpy_path():
     for curve, direction in ((open_curve, Vector(0.2, 0.1, 1).normalize()), (closed, Vector(0, 0, 1))):
         surface = Part.SurfaceOfExtrusion(curve, direction)
         face = surface.toShape(curve.FirstParameter, curve.LastParameter, -2.0, 7.0)
-        ref = FaceReference(face)
-        assert ref.vectorised
-        x, n = off_surface_points(face, np.random.default_rng(12), rows=10, per_row=6, offset=0.2)
-        d1, r1, a1 = ref.deviation(x, n)
-        size = face.BoundBox.DiagonalLength
         # the exact distance, across the seam of the closed one too (where the FreeCAD
         # path, clamped to the box, stops at the seam: 1.4e-3 off on one of these points)
-        exact = np.array([face.distToShape(Part.Vertex(Vector(*p)))[0] for p in x.reshape(-1, 3)])
-        assert np.abs(np.abs(d1.ravel()) - exact).max() <= RTOL * size
+        x, n, (d1, r1, a1) = numpy_path_distances_are_exact(face, 12)
+        size = face.BoundBox.DiagonalLength
         if not curve.isPeriodic():
             d2, r2, a2 = FaceReference(face, vectorise=False).deviation(x, n)
             assert np.abs(d1 - d2).max() <= RTOL * size
