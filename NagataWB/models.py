@@ -550,6 +550,30 @@ def sphere_seam_hole(radius=10.0, hole=0.25, latitude=45.0, offset=0.96):
     return _checked(_one_solid(Part.makeSphere(radius).cut(tool)), "sphere_seam_hole")
 
 
+def half_cylinder_boss(length=40.0, width=20.0, thickness=5.0, radius=1.6):
+    """A plate with a half-cylinder boss across it (a bead of radius `radius`): the
+    cylinder face has six edges (its arcs split at the seam), so it is no four-sided
+    grid, though its rule is a few quads along the whole bead."""
+    V, Part = _fc()
+    plate = Part.makeBox(length, width, thickness)
+    bead = Part.makeCylinder(radius, width, V(0.5 * length, 0, thickness), V(0, 1, 0))
+    return _checked(_one_solid(plate.fuse(bead).removeSplitter()), "half_cylinder_boss")
+
+
+def cylinder_with_hole(radius=10.0, height=20.0, hole=2.0):
+    """A solid cylinder drilled through across its axis: its side face has two holes."""
+    V, Part = _fc()
+    body = Part.makeCylinder(radius, height)
+    drill = Part.makeCylinder(hole, 3 * radius, V(0, -1.5 * radius, 0.5 * height), V(0, 1, 0))
+    return _checked(_one_solid(body.cut(drill)), "cylinder_with_hole")
+
+
+def nurbs_cylinder(radius=5.0, height=12.0):
+    """A cylinder whose side is stored as a B-spline (toNurbs): recognised by fitting."""
+    _, Part = _fc()
+    return _checked(Part.makeCylinder(radius, height).toNurbs(), "nurbs_cylinder")
+
+
 DEGENERATE = {
     "sphere": sphere,
     "sphere_seam_hole": sphere_seam_hole,

@@ -334,6 +334,9 @@ def shape_topology(shape):
 BOUNDARY_GAP_SHARE = 0.5
 # a patch normal this far from the surface's is a fold of the patch, not an approximation error
 FOLD_DEG = 30.0
+# a face meshed by its rule's metric has no boundary spacing finer than this share of the
+# rule's element in that metric (else it keeps the isotropic plan: _metric_fits)
+METRIC_BOUNDARY_SHARE = 0.5
 # element size growth away from a plane's boundary (size = boundary spacing + this x distance)
 PLANE_GRADING = 1.0
 # a structured face whose paired count exceeds what its edges need by this factor (and
@@ -592,6 +595,7 @@ class _Plan:
         requests = {}
         face_plans = {}
         self.own_requests = own = {}     # (face, edge) -> what the face's own rule asks
+        self.isotropic_plans = {}        # face -> its plan had it no rule metric (_try_metric)
         for fi, info in enumerate(self.infos, start=1):
             sz = self.sizings[fi]
             steps = {} if fi in self.swept else \
@@ -620,6 +624,8 @@ class _Plan:
                 quads = False
             face_plans[fi] = {"quads": quads, "structured": fi not in self.unstructured,
                               "size": sizing.face_element_size(info, steps)}
+            if fi in self.unstructured:
+                self._try_metric(fi, face_plans)
             if smap is not None:
                 # no size of its own pushed onto its edges: they follow the map (above)
                 face_plans[fi] = {"quads": False, "structured": False, "size": None, "size_map": smap}
@@ -662,8 +668,12 @@ class _Plan:
         self._break_chains(face_plans, requests)
         self._graded_plane_edges(face_plans, requests)
         for fi in sorted(self.unstructured):
-            if face_plans[fi].get("grading"):
-                continue                 # a plane: no size of its own to push onto its edges
+            if face_plans[fi].get("metric") and not self._metric_fits(fi, face_plans[fi], requests):
+                face_plans[fi] = self.isotropic_plans[fi]
+            if face_plans[fi].get("grading") or face_plans[fi].get("metric"):
+                # a plane: no size of its own to push onto its edges; a face meshed by its
+                # rule's metric: its edges ask what the rule asks along them
+                continue
             edges = [ei for ei in set(self.face_edges[fi]) if ei in self.edge_samples]
             # (only on faces that folded: elsewhere it would push counts into neighbours
             # and change their element shapes, on a torus for the worse)
@@ -701,6 +711,62 @@ class _Plan:
                                  self.face_map[worst - 1], self.infos[worst - 1].kind, per_face[worst],
                                  edge, counts.get(edge, 1), self.count_sources[worst]))
         return face_plans, requests
+
+    def _try_metric(self, fi, face_plans):
+        """Plan face fi by its rule's metric where it has one (_metric_plan), keeping the
+        isotropic plan it replaces for _metric_fits."""
+        plan = self._metric_plan(fi)
+        if plan is not None:
+            self.isotropic_plans[fi] = face_plans[fi]
+            face_plans[fi] = plan
+
+    def _metric_fits(self, fi, plan, requests):
+        """The rule's metric is kept only where the face's boundary is no finer than
+        METRIC_BOUNDARY_SHARE of the rule's element in that metric: near a finer boundary
+        (a hole, a small neighbour) its elements are stretched across the boundary's
+        spacing in 3D, and such slivers beside a sharp edge missed by 1.4 deg (a
+        cylinder with a hole); those faces keep the isotropic plan."""
+        from NagataWB.meshing import sizing
+        info = self.infos[fi - 1]
+        steps = self._metric_steps(fi)
+        for ei in set(self.face_edges[fi]):
+            pts = self.edge_samples.get(ei)
+            if pts is None:
+                continue
+            span = sizing.metric_span(info, steps, pts)
+            if span / requests.get(ei, 1) < METRIC_BOUNDARY_SHARE:
+                return False
+        return True
+
+    def _metric_steps(self, fi):
+        """The steps of face fi if it is a curved face meshed freely by its rule's metric
+        (sizing.has_rule_metric), else None."""
+        from NagataWB.meshing import sizing
+        info = self.infos[fi - 1]
+        if fi not in self.unstructured or info.surface is None or info.kind == "plane" \
+                or fi in self.swept:
+            return None
+        steps = {k: v / self.refinement[fi] for k, v in sizing.face_steps(info, self.sizings[fi]).items()}
+        return steps if sizing.has_rule_metric(self.faces[fi - 1], info, steps) else None
+
+    def _metric_quads(self, fi):
+        # (recombined quads of a free layout came out skewed beside holes and missed by
+        # 4.9 deg on a cylinder with a hole, where its triangles missed by 1.4: triangles
+        # unless quads are forced, as on every free curved face)
+        return self.options.elements == "quad"
+
+    def _metric_plan(self, fi):
+        """The plan of a curved face of any outline meshed by its rule: in its own (u, v)
+        scaled by the rule (sizing.rule_metric), the interior graded up to the rule's
+        size from its boundary's spacing; None where the face has no such metric
+        (planes, free-form faces, B-splines recognised as canonical surfaces)."""
+        from NagataWB.meshing import sizing
+        steps = self._metric_steps(fi)
+        if steps is None:
+            return None
+        su, sv, length = sizing.rule_metric(self.faces[fi - 1], self.infos[fi - 1], steps)
+        return {"quads": self._metric_quads(fi), "structured": False, "size": length,
+                "metric": [su, sv], "grow": PLANE_GRADING}
 
     def _size_map(self, fi):
         """The size map of a free-form face: from its curvature the first time, refined
@@ -768,6 +834,7 @@ class _Plan:
                 face_plans[fi]["structured"] = False
                 if self.options.elements != "quad" and self.infos[fi - 1].kind != "plane":
                     face_plans[fi]["quads"] = False
+                self._try_metric(fi, face_plans)
                 if self.infos[fi - 1].kind == "plane":
                     face_plans[fi].update(quads=self.options.elements != "tri", size=None,
                                           grading=PLANE_GRADING)
@@ -905,6 +972,8 @@ class _Plan:
                                  poll=self.poll, edge_profiles=self.edge_profiles,
                                  topology=self.topology, progress=self.mesh_progress,
                                  cusps=self.cusp_corners, cache=self.mesh_cache,
+                                 # (the gmsh workers' jobs and logs kept there, for diagnosis)
+                                 keep_dir=os.environ.get("NAGATA_KEEP_MESH"),
                                  left_out=self.left_out)
         self.used_counts = dict(mesh.edge_counts)
         self.meshed_before, self.meshed = self.meshed, set(mesh.faces)
@@ -969,7 +1038,7 @@ class _Plan:
         for fi, info, face, ids, uv, tri, quad in asm_faces:
             # (made only if some node needs its foot: see face_node_normals)
             reference = functools.partial(self._numpy_reference, fi) \
-                if info.surface is None and bspline.supports(face.Surface) else None
+                if (info.surface is None or info.fitted) and bspline.supports(face.Surface) else None
             normals = assemble.face_node_normals(face, info, nodes[ids], uv, reference=reference)
             apex = set()
             if info.surface is None:
@@ -1112,7 +1181,8 @@ class _Plan:
                 failing[fi] = math.inf
                 continue
             else:
-                per_kind, maxima = verify.measure_face(model, fi, ref, freeform=info.surface is None)
+                per_kind, maxima = verify.measure_face(model, fi, ref,
+                                                       freeform=info.surface is None or info.fitted)
                 self.patch_measures[fi] = per_kind
                 if fi in self.size_maps:
                     ratios = verify.patch_ratios(per_kind, opt.tolerance_dict())
@@ -1130,8 +1200,12 @@ class _Plan:
         return failing
 
     def _reference(self, fi, info, verify):
-        """What face fi is measured against: its recognised surface, else the CAD face."""
-        if info.surface is not None:
+        """What face fi is measured against: its surface where that is the file's own
+        (an OCC plane, cylinder, ...), else the CAD face itself: a surface recognised by
+        fitting (a B-spline within 1e-6 of a torus, say) is sized by its fit, but the
+        fit's own deviation is no error of ours to leave unmeasured (a fusee B-spline
+        lay 0.196 deg off the torus fitted to it)."""
+        if info.surface is not None and not info.fitted:
             return _reference_surface(info, self.options.flip)
         return verify.FaceReference(self.faces[fi - 1], flip=self.options.flip)
 
@@ -1325,7 +1399,8 @@ class _Plan:
         if fi not in self.numpy_references:
             from NagataWB.verification import bspline, verify
             ref = None
-            if self.infos[fi - 1].surface is None and bspline.supports(self.faces[fi - 1].Surface):
+            info = self.infos[fi - 1]
+            if (info.surface is None or info.fitted) and bspline.supports(self.faces[fi - 1].Surface):
                 ref = verify.FaceReference(self.faces[fi - 1], remember=False)
             self.numpy_references[fi] = ref if ref is not None and ref.vectorised else None
         return self.numpy_references[fi]
@@ -1401,6 +1476,10 @@ class _Plan:
                 "estimated_patches": self.estimates.get(fi),
                 "route_attempts": [list(a) for a in attempts],
                 "predicted": dict(sz.predicted), "measured": meas,
+                # a fitted surface's own deviation from the CAD face at recognition's
+                # samples (the face is measured against the CAD face itself)
+                "fit_deviation": {"distance": info.deviation, "boundary_distance": info.boundary_deviation,
+                                  "normal_deg": info.normal_deviation_deg} if info.fitted else None,
                 "status": "ok" if ratio <= 1.0 and fi not in self.mesh_failed and fi not in self.unverified else "failed"})
             if fi in self.inner:
                 records[-1].update(status="inner", reason=self.left_out[fi][1])

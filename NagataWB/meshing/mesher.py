@@ -523,9 +523,10 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             # gmsh's own transfinite edges are uniform: it would not follow graded boundary
             # nodes, and moving its nodes onto them makes slivers
             chain = ("plane", "plane-tri", "occ", "occ-alt", "occ-tri")
-        if face_plans.get(fi, {}).get("grading"):
+        if face_plans.get(fi, {}).get("grading") or face_plans.get(fi, {}).get("metric"):
             # a graded plane: its parameter plane is the plane itself, and gmsh's own
-            # transfinite edges would not follow graded boundary nodes
+            # transfinite edges would not follow graded boundary nodes; a face with its
+            # rule's metric: laid out in its (u, v) scaled by it
             chain = ("plane", "plane-tri", "occ", "occ-alt", "occ-tri")
         routes[fi] = [r for r in chain
                       if not (r in ("grid", "plane", "plane-tri", "occ-tri") and fi in loop_error)]
@@ -644,7 +645,9 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                             # (a graded plan is a plane's: pipeline.mesh_plan)
                             build.check_slivers(fi, fm, candidates,
                                                 plane=bool(face_plans.get(fi, {}).get("grading")
-                                                           or face_plans.get(fi, {}).get("flat")))
+                                                           or face_plans.get(fi, {}).get("flat")),
+                                                metric=face_plans.get(fi, {}).get("metric")
+                                                if route.startswith("plane") else None)
                         done[fi] = fm
                         continue
                     except MeshError as exc:
@@ -1038,7 +1041,10 @@ class _FaceBuilder:
             job["curves"] = curves
             return job
         flat = fp.get("flat") if route == "flat" else None
-        if flat is None:
+        metric = fp.get("metric") if flat is None else None
+        if metric is not None:
+            su, sv = metric      # the rule's layout (sizing.rule_metric): anisotropic
+        elif flat is None:
             su, sv = boundary.metric_scales(face, np.concatenate([lp.uv() for lp in loops]))
         else:
             su = sv = 1.0
@@ -1052,7 +1058,9 @@ class _FaceBuilder:
             xy = _flat_xy(xyz, flat) if flat is not None else lp.uv() * np.array([su, sv])
             seg3 = np.linalg.norm(np.roll(xyz, -1, axis=0) - xyz, axis=1)
             seg2 = np.linalg.norm(np.roll(xy, -1, axis=0) - xy, axis=1)
-            seg = np.where(seg3 > 1e-12 * self.scale, seg3, seg2)
+            # (in the rule's metric the spacing is the plane's own: 3D lengths would
+            # grade a one-element axial side as if it were many elements long)
+            seg = seg2 if metric is not None else np.where(seg3 > 1e-12 * self.scale, seg3, seg2)
             h = 0.5 * (seg + np.roll(seg, 1))
             pts.append(xy.tolist())
             spacing.append(np.maximum(h, 1e-9 * self.scale).tolist())
@@ -1261,19 +1269,28 @@ class _FaceBuilder:
         return self._finish(fi, tri, quad, tri_uv, quad_uv, node_uv, structured=False,
                             quads=bool(fp.get("quads", False)))
 
-    def check_slivers(self, fi, fm, candidates, plane=False):
+    def check_slivers(self, fi, fm, candidates, plane=False, metric=None):
         """A curved face's triangles below SLIVER_DEG have an uncontrolled normal error
         (the Nagata patch of a sliver bulges): try the next route, keeping this mesh in
         case no route does better.  Planes are exact with any element (plane: the face
-        is one, also when its surface is a B-spline the caller recognised as a plane)."""
+        is one, also when its surface is a B-spline the caller recognised as a plane).
+        metric: the (su, sv) of a face laid out by its rule's metric, whose triangles are
+        judged in that plane (long along a cylinder's straight generators by design)."""
         if plane or type(self.faces[fi - 1].Surface).__name__ == "Plane":
             return
-        pts = self.node_xyz(slice(None))
-        tri = np.concatenate([fm.tri, fm.quad[fm.quad[:, 0] == fm.quad[:, 3]][:, :3]]) \
-            if len(fm.quad) else fm.tri
-        if not len(tri):
-            return
-        worst = float(boundary.min_angle_deg(pts, tri).min())
+        if metric is not None:
+            if not len(fm.tri):
+                return
+            flat = fm.tri_uv * np.asarray(metric, float)
+            pts = np.concatenate([flat.reshape(-1, 2), np.zeros((flat.size // 2, 1))], axis=1)
+            worst = float(boundary.min_angle_deg(pts, np.arange(len(pts)).reshape(-1, 3)).min())
+        else:
+            pts = self.node_xyz(slice(None))
+            tri = np.concatenate([fm.tri, fm.quad[fm.quad[:, 0] == fm.quad[:, 3]][:, :3]]) \
+                if len(fm.quad) else fm.tri
+            if not len(tri):
+                return
+            worst = float(boundary.min_angle_deg(pts, tri).min())
         if worst >= SLIVER_DEG:
             return
         if fi not in candidates or candidates[fi][0] < worst:

@@ -145,6 +145,55 @@ def face_element_size(info, steps):
     return min(lengths) if lengths else None
 
 
+# the face's own surface types whose (u, v) are the natural coordinates of its kind
+# (angle and axial or slant length, toroidal and poloidal angle)
+_NATIVE = {"cylinder": ("Cylinder", "circumferential", "axial"),
+           "cone": ("Cone", "circumferential", "axial"),
+           "torus": ("Toroid", "toroidal", "poloidal")}
+
+
+def has_rule_metric(face, info, steps):
+    """Whether a curved face can be meshed freely by its rule's metric (rule_metric): its
+    own (u, v) are its kind's natural coordinates (not a B-spline recognised as a
+    cylinder) and the steps are finite.  The steps are the rule's own, for triangles too:
+    long along a cylinder's generators they are as good as its quads (the seed's triangle
+    normal error tends to the quad value as the aspect grows, 2.2.1)."""
+    native = _NATIVE.get(info.kind)
+    if native is None or type(face.Surface).__name__ != native[0]:
+        return False
+    return all(h and math.isfinite(h) and h > 0 for h in (steps.get(native[1]), steps.get(native[2])))
+
+
+def _metric_length(info, steps):
+    """The rule's element length across the circle law's direction (see rule_metric)."""
+    ext = info.extents
+    if info.kind == "torus":
+        return ext["minor_radius"] * steps["poloidal"]
+    radius = ext["radius"] if info.kind == "cylinder" else max(ext["radius_max"], 1e-300)
+    return radius * steps["circumferential"]
+
+
+def metric_span(info, steps, points):
+    """How many of the rule's elements a polyline of points on the face spans in its
+    metric (rule_metric): its length with each natural coordinate in units of its step."""
+    native = _NATIVE[info.kind]
+    coords = natural_coordinates(info.surface, points)
+    du = np.diff(coords[native[1]]) / steps[native[1]]
+    dv = np.diff(coords[native[2]]) / steps[native[2]]
+    return float(np.hypot(du, dv).sum())
+
+
+def rule_metric(face, info, steps):
+    """(su, sv, length) for meshing a curved face of any outline by its rule, given its
+    has_rule_metric: in the plane (su u, sv v) of the face's own parameters the rule's
+    element is a square of side `length`, so that a unit isotropic mesh of that plane
+    (size `length`) is the rule's layout, anisotropic where the rule is (one element
+    along a cylinder's whole length)."""
+    native = _NATIVE[info.kind]
+    length = _metric_length(info, steps)
+    return length / steps[native[1]], length / steps[native[2]], length
+
+
 def face_normals_at(face, info, points, reference=None):
     """Oriented normals of a face at points on it (its boundary, say); NaN where the
     face has none.  reference: the face's verify.FaceReference on the numpy path, if

@@ -1,0 +1,74 @@
+# SPDX-License-Identifier: LGPL-2.1-or-later
+"""Real parts right and lean (issue 24): curved faces of any outline laid out by their
+rule's metric, fitted surfaces measured against the CAD face.  Real FreeCAD and gmsh on
+generated models; lean from ../shared/tools/leanref.py (the CAD's own curvature counts)."""
+import json
+import os
+import sys
+
+import pytest
+
+from conftest import ROOT
+
+pytest.importorskip("FreeCAD")
+
+from NagataWB import models, pipeline  # noqa: E402
+from core import model as core_model  # noqa: E402
+
+sys.path.insert(0, os.path.join(ROOT, "bench"))
+import lean  # noqa: E402
+
+
+def _native(result, tmp_path):
+    path = tmp_path / "out.nagata.json"
+    path.write_text(core_model.dumps(result.model))
+    with open(path) as fh:
+        return json.load(fh)
+
+
+def test_a_half_cylinder_bead_of_six_edges_takes_its_rule_not_its_boundary_spacing(tmp_path):
+    """The bead's cylinder (six edges: no four-sided grid) was filled isotropically at
+    its circumferential spacing along its whole 20 mm (964 triangles where its rule is
+    8 x 1), and the plate's grids took that count across; laid out in its own (u, v)
+    scaled by the rule it takes a few elements a quad of the rule, the part is lean and
+    within the tolerance."""
+    shape = models.half_cylinder_boss()
+    step = tmp_path / "boss.step"
+    shape.exportStep(str(step))
+    result = pipeline.convert(str(step), pipeline.Options())
+    assert result.exit_code == 0, result.report["totals"]
+    cyl = [f for f in result.report["faces"] if f["type"] == "cylinder"]
+    assert len(cyl) == 1 and cyl[0]["status"] == "ok", cyl
+    rule = cyl[0]["counts"]["circumferential"] * cyl[0]["counts"]["axial"]
+    assert cyl[0]["patches"] <= 4 * rule, cyl[0]
+    assert cyl[0]["measured"]["max_normal_deg"] <= 0.1
+    value, per_face = lean.lean(_native(result, tmp_path), lean.curvature_counts(str(step)))
+    assert value <= 3.0, (value, per_face)
+    assert result.report["totals"]["patches"] <= 120, result.report["totals"]
+
+
+def test_a_cylinder_with_holes_keeps_its_isotropic_layout_and_the_tolerance(tmp_path):
+    """Beside a hole the rule's metric stretches elements across the hole's spacing
+    (slivers beside a sharp edge missed by 1.4 deg): such a face keeps the isotropic
+    layout, and every face meets the tolerance."""
+    result = pipeline.convert(models.cylinder_with_hole(), pipeline.Options(), name="drilled")
+    assert result.exit_code == 0, result.report["totals"]
+    side = max((f for f in result.report["faces"] if f["type"] == "cylinder"),
+               key=lambda f: f["patches"])
+    assert side["route"] != "plane", side      # (the metric's route)
+    assert all(f["status"] == "ok" for f in result.report["faces"])
+
+
+def test_a_fitted_surface_is_measured_against_the_cad_face_and_its_fit_reported():
+    """A cylinder stored as a B-spline is recognised by fitting: sized by its fit, but
+    measured against the CAD face (and its node normals taken from it), the fit's own
+    deviation in the report."""
+    result = pipeline.convert(models.nurbs_cylinder(), pipeline.Options(), name="nurbs")
+    assert result.exit_code == 0
+    cyl = [f for f in result.report["faces"] if f["type"] == "cylinder"]
+    assert len(cyl) == 1
+    fit = cyl[0]["fit_deviation"]
+    assert fit is not None and fit["distance"] < 1e-9 and fit["normal_deg"] < 1e-9, fit
+    # the CAD face is an exact rational cylinder: the circle law's errors, measured on it
+    assert 0.05 < cyl[0]["measured"]["max_normal_deg"] <= 0.1, cyl[0]["measured"]
+    assert cyl[0]["measured"]["max_radial_percent"] <= 0.02
