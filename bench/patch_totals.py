@@ -23,6 +23,11 @@ import time
 HERE = os.path.dirname(os.path.abspath(__file__))
 ROOT = os.path.dirname(HERE)
 SHARED_CAD = os.path.join(os.path.dirname(ROOT), "shared", "cad")
+# leanref's curvature counts depend on the CAD alone: computed once per file
+LEAN_CACHE = os.path.join(tempfile.gettempdir(), "nagata-leanref")
+sys.path.insert(0, HERE)
+import gmsh_peer  # noqa: E402
+import lean  # noqa: E402
 
 
 def inputs():
@@ -56,6 +61,17 @@ def convert(nagata, path, timeout):
         angles = [f["min_angle_deg"] for f in faces if f.get("min_angle_deg") is not None]
         plane = [f["min_angle_deg"] for f in faces if f.get("min_angle_deg") is not None
                  and f["type"] == "plane"]
+        native = os.path.join(out, stem + ".nagata.json")
+        if os.path.exists(native):
+            # lean from the CAD's own curvature counts (issue 24's yardstick) and the
+            # worst normal error of any face, failed or not
+            with open(native) as fh:
+                doc = json.load(fh)
+            try:
+                rec["lean"] = lean.lean(doc, lean.curvature_counts(path, LEAN_CACHE))[0]
+            except Exception as exc:       # (leanref itself failing on a file)
+                rec["lean_error"] = str(exc)[:200]
+            rec["worst_normal_deg"] = lean.worst_normal_deg(doc)
         rec.update(patches=tot["patches"], quads=tot.get("quad"), triangles=tot.get("tri"),
                    faces=tot["faces"], faces_failed=tot["faces_failed"],
                    max_radial_percent=tot.get("max_radial_percent"),
@@ -81,26 +97,41 @@ def _fmt(v):
     return str(v)
 
 
-def markdown(after, before, rev):
+# (column, key, from the before run too)
+COLUMNS = [("exit", "exit", True), ("time s", "seconds", True), ("patches", "patches", True),
+           ("lean", "lean", True), ("failed faces", "faces_failed", True),
+           ("worst normal deg", "worst_normal_deg", True), ("quads", "quads", False),
+           ("triangles", "triangles", False), ("min angle deg", "min_angle_deg", False)]
+
+
+def markdown(after, before, rev, peers=None):
     lines = ["# Patches at the default tolerances (0.02 %, 0.1 deg)", "",
              "Every sample tool and every file of ../shared/cad, converted one at a time by "
-             "`nagata convert` with a %s time limit; `bench/patch_totals.py`." % "300 s", ""]
-    head = "| file | exit | patches | quads | triangles | failed faces | min angle deg | plane min angle deg | time s |"
+             "`nagata convert` with a %s time limit; `bench/patch_totals.py`.  *lean*: patches over "
+             "the sum over faces of max(curvature count, boundary nodes / 2, 1), the curvature "
+             "count from the CAD alone (../shared/tools/leanref.py; bench/lean.py); *worst normal*: "
+             "the largest measured normal error of any face, failed or not." % "300 s", ""]
+    cols = [(name, key) for name, key, _ in COLUMNS]
+    head = ["file"]
     if before:
-        head = ("| file | before: exit | before: patches | before: time s | exit | patches | quads "
-                "| triangles | failed faces | min angle deg | plane min angle deg | time s |")
-    lines += [head, "|" + "---|" * (head.count("|") - 1)]
+        head += ["before: " + name for name, _, both in COLUMNS if both]
+    head += [name for name, _ in cols]
+    if peers:
+        head += ["gmsh 4.8 order 2: elements", "gmsh s"]
+    lines += ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     by_file = {b["file"]: b for b in before or ()}
     tot_a = tot_b = 0
     for a in after:
         row = [a["file"]]
         if before:
             b = by_file.get(a["file"], {})
-            row += [_fmt(b.get("exit")), _fmt(b.get("patches")), _fmt(b.get("seconds"))]
+            row += [_fmt(b.get(key)) for _, key, both in COLUMNS if both]
             tot_b += b.get("patches") or 0
-        row += [_fmt(a.get("exit")), _fmt(a.get("patches")), _fmt(a.get("quads")),
-                _fmt(a.get("triangles")), _fmt(a.get("faces_failed")), _fmt(a.get("min_angle_deg")),
-                _fmt(a.get("plane_min_angle_deg")), _fmt(a.get("seconds"))]
+        row += [_fmt(a.get(key)) for _, key in cols]
+        if peers:
+            g = peers.get(a["file"], {})
+            row += [_fmt(g.get("elements")) if g.get("status") == "ok" else g.get("status", "-"),
+                    _fmt(g.get("seconds"))]
         tot_a += a.get("patches") or 0
         lines.append("| " + " | ".join(row) + " |")
     lines += ["", "Total patches: %d%s (files that did not finish count 0)."
@@ -114,6 +145,10 @@ def markdown(after, before, rev):
     lines += ["Exit codes: 0 every face meets the tolerance, 1 some face misses it or was left "
               "out (the report says which), 2 bad input or option, 3 internal failure; "
               "'-' a run stopped at the time limit.", ""]
+    if peers:
+        lines += ["gmsh 4.8 (Debian's python3-gmsh): the file read by its OpenCASCADE importer, "
+                  "meshed in 2D at order 2 with Mesh.MeshSizeFromCurvature %d, in a child process "
+                  "(bench/gmsh_peer.py); 'crashed' where gmsh ended its process." % gmsh_peer.CURVATURE, ""]
     return "\n".join(lines)
 
 
@@ -130,6 +165,8 @@ def main(argv=None):
     ap.add_argument("--nagata", default=os.path.join(ROOT, "nagata"),
                     help="the converter to measure (default: this checkout's)")
     ap.add_argument("--timeout", type=float, default=300.0)
+    ap.add_argument("--gmsh-peer", action="store_true",
+                    help="also mesh each file with gmsh 4.8 at order 2 (bench/gmsh_peer.py)")
     ap.add_argument("files", nargs="*")
     args = ap.parse_args(argv)
     files = args.files or inputs()
@@ -153,15 +190,22 @@ def main(argv=None):
                 print("before", before[-1], flush=True)
         finally:
             subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", tree], capture_output=True)
-    _write(args.out, after, before, args.before)
+    peers = None
+    if args.gmsh_peer:
+        peers = {}
+        for f in files:
+            peers[os.path.basename(f)] = gmsh_peer.run(f, args.timeout)
+            print("gmsh  ", os.path.basename(f), peers[os.path.basename(f)], flush=True)
+    _write(args.out, after, before, args.before, peers)
     return 0
 
 
-def _write(out, after, before, rev):
+def _write(out, after, before, rev, peers=None):
     with open(os.path.join(out, "patch_totals.json"), "w") as fh:
-        json.dump({"rev": _head(), "after": after, "before": before, "before_rev": rev}, fh, indent=1)
+        json.dump({"rev": _head(), "after": after, "before": before, "before_rev": rev,
+                   "gmsh_peer": peers}, fh, indent=1)
     with open(os.path.join(out, "RESULTS_patches.md"), "w") as fh:
-        fh.write(markdown(after, before, rev))
+        fh.write(markdown(after, before, rev, peers))
 
 
 if __name__ == "__main__":
