@@ -335,8 +335,13 @@ BOUNDARY_GAP_SHARE = 0.5
 # a patch normal this far from the surface's is a fold of the patch, not an approximation error
 FOLD_DEG = 30.0
 # a face meshed by its rule's metric has no boundary spacing finer than this share of the
-# rule's element in that metric (else it keeps the isotropic plan: _metric_fits)
+# rule's element in that metric (else it is laid out at aspect one: _metric_fits)
 METRIC_BOUNDARY_SHARE = 0.5
+# a free triangle layout in the rule's metric targets this share of the rule's element:
+# a free mesh's triangles span up to about 1.2 sizes (cylinder with holes: at the rule's
+# size its interior triangles missed at 0.15 deg, spanning 24 deg where the rule's step
+# is 22.5; at 0.8 it converged in 669 triangles, at 1.0 it stalled)
+METRIC_TRI_SIZE = 0.8
 # element size growth away from a plane's boundary (size = boundary spacing + this x distance)
 PLANE_GRADING = 1.0
 # a structured face whose paired count exceeds what its edges need by this factor (and
@@ -442,6 +447,11 @@ class _Plan:
                           and fi not in self.left_out}
         self.unstructured |= set(self.size_maps)
         self.patch_errors = {}   # free-form face -> (patch centres, worst tolerance ratio per patch)
+        self.metric_faces = set()  # faces the last plan laid out by their rule's metric
+        self.aspect_one = set()    # those of them laid out at aspect one (_metric_fits)
+        # face -> (points (P, 2) of its (u, v), size factors (P,) <= 1 on its rule's
+        # element): where refinement asks for smaller elements (refine_locally)
+        self.metric_maps = {}
         self.refinement = {i: 1.0 for i in self.sizings}
         self.used_counts = {}    # edge -> elements of the last mesh
         self.meshed = self.meshed_before = set()   # faces the last mesh and the one before cover
@@ -595,7 +605,6 @@ class _Plan:
         requests = {}
         face_plans = {}
         self.own_requests = own = {}     # (face, edge) -> what the face's own rule asks
-        self.isotropic_plans = {}        # face -> its plan had it no rule metric (_try_metric)
         for fi, info in enumerate(self.infos, start=1):
             sz = self.sizings[fi]
             steps = {} if fi in self.swept else \
@@ -667,9 +676,19 @@ class _Plan:
         # curved boundary edges (slivers fold where a curved boundary bulges)
         self._break_chains(face_plans, requests)
         self._graded_plane_edges(face_plans, requests)
+        aspect_one = set()
         for fi in sorted(self.unstructured):
             if face_plans[fi].get("metric") and not self._metric_fits(fi, face_plans[fi], requests):
-                face_plans[fi] = self.isotropic_plans[fi]
+                # too fine a boundary for the rule's anisotropy: the same layout at aspect
+                # one in 3D, its edges no coarser than that (a seam of one element beside
+                # such elements left triangles 1.5 steps wide)
+                steps = sizing.isotropic_steps(self.infos[fi - 1], self._metric_steps(fi))
+                face_plans[fi] = self._metric_plan(fi, steps)
+                aspect_one.add(fi)
+                for ei in set(self.face_edges[fi]):
+                    if ei in self.edge_samples:
+                        n = math.ceil(sizing.metric_span(self.infos[fi - 1], steps, self.edge_samples[ei]) - 1e-9)
+                        requests[ei] = max(requests.get(ei, 1), int(n))
             if face_plans[fi].get("grading") or face_plans[fi].get("metric"):
                 # a plane: no size of its own to push onto its edges; a face meshed by its
                 # rule's metric: its edges ask what the rule asks along them
@@ -698,6 +717,8 @@ class _Plan:
                 # spacing over the face filled a cylinder of occt_Ball.brep with 84 270
                 # triangles, 66 times its estimate
                 face_plans[fi]["grow"] = PLANE_GRADING
+        self.metric_faces = {fi for fi, p in face_plans.items() if p.get("metric")}
+        self.aspect_one = aspect_one & self.metric_faces
         estimate, per_face, counts = self._estimate(face_plans, requests)
         self.count_sources = self._count_sources(counts, requests)
         self.estimates = per_face
@@ -713,19 +734,15 @@ class _Plan:
         return face_plans, requests
 
     def _try_metric(self, fi, face_plans):
-        """Plan face fi by its rule's metric where it has one (_metric_plan), keeping the
-        isotropic plan it replaces for _metric_fits."""
-        plan = self._metric_plan(fi)
-        if plan is not None:
-            self.isotropic_plans[fi] = face_plans[fi]
-            face_plans[fi] = plan
+        """Plan face fi by its rule's metric where it has one (_metric_plan)."""
+        face_plans[fi] = self._metric_plan(fi) or face_plans[fi]
 
     def _metric_fits(self, fi, plan, requests):
         """The rule's metric is kept only where the face's boundary is no finer than
         METRIC_BOUNDARY_SHARE of the rule's element in that metric: near a finer boundary
         (a hole, a small neighbour) its elements are stretched across the boundary's
         spacing in 3D, and such slivers beside a sharp edge missed by 1.4 deg (a
-        cylinder with a hole); those faces keep the isotropic plan."""
+        cylinder with a hole); those faces are laid out at aspect one instead."""
         from NagataWB.meshing import sizing
         info = self.infos[fi - 1]
         steps = self._metric_steps(fi)
@@ -755,18 +772,27 @@ class _Plan:
         # unless quads are forced, as on every free curved face)
         return self.options.elements == "quad"
 
-    def _metric_plan(self, fi):
+    def _metric_plan(self, fi, steps=None):
         """The plan of a curved face of any outline meshed by its rule: in its own (u, v)
-        scaled by the rule (sizing.rule_metric), the interior graded up to the rule's
-        size from its boundary's spacing; None where the face has no such metric
-        (planes, free-form faces, B-splines recognised as canonical surfaces)."""
+        scaled by the rule (sizing.rule_metric; steps: other steps than the rule's), the
+        interior graded up to the rule's size from its boundary's spacing; None where the
+        face has no such metric (planes, free-form faces, B-splines recognised as
+        canonical surfaces)."""
         from NagataWB.meshing import sizing
-        steps = self._metric_steps(fi)
+        steps = steps or self._metric_steps(fi)
         if steps is None:
             return None
         su, sv, length = sizing.rule_metric(self.faces[fi - 1], self.infos[fi - 1], steps)
-        return {"quads": self._metric_quads(fi), "structured": False, "size": length,
+        quads = self._metric_quads(fi)
+        if not quads:
+            length *= METRIC_TRI_SIZE
+        plan = {"quads": quads, "structured": False, "size": length,
                 "metric": [su, sv], "grow": PLANE_GRADING}
+        if fi in self.metric_maps:
+            uv, factor = self.metric_maps[fi]
+            plan["plane_size_map"] = np.column_stack([uv * [su, sv], np.zeros(len(uv)),
+                                                      factor * length]).tolist()
+        return plan
 
     def _size_map(self, fi):
         """The size map of a free-form face: from its curvature the first time, refined
@@ -1184,7 +1210,7 @@ class _Plan:
                 per_kind, maxima = verify.measure_face(model, fi, ref,
                                                        freeform=info.surface is None or info.fitted)
                 self.patch_measures[fi] = per_kind
-                if fi in self.size_maps:
+                if fi in self.size_maps or fi in self.metric_faces:
                     ratios = verify.patch_ratios(per_kind, opt.tolerance_dict())
                     centres = verify.patch_centres(model, fi)
                     self.patch_errors[fi] = (np.concatenate([centres[k] for k in ratios]),
@@ -1347,6 +1373,9 @@ class _Plan:
                 self.frozen.add(fi)
             if fi in self.frozen:
                 continue
+            if fi in self.metric_faces and fi in self.patch_errors and fi not in self.size_maps:
+                self.refine_locally(fi, *self.patch_errors[fi])
+                continue
             if map_errors is not None:
                 # smaller sizes only around the patches that miss, by their own ratios
                 # (centres, ratios: unpacked above)
@@ -1390,6 +1419,50 @@ class _Plan:
                 if ei in self.used_counts and type(self.edges[ei - 1].Curve).__name__ != "Line":
                     self.count_floor[ei] = max(self.count_floor.get(ei, 1),
                                                int(math.ceil(self.used_counts[ei] * factor - 1e-9)))
+
+    def refine_locally(self, fi, centres, ratios):
+        """Smaller elements only where a face laid out by its rule's metric misses: each
+        patch over the tolerance asks for its size over ratio^(1/3) (errors fall like
+        step^3 to step^4), between 1.25 and 2 times smaller, at its centre's (u, v); the
+        rest keep theirs.  The edges beside such patches get as many more nodes (the
+        boundary's spacing is the elements' there).  Refining the whole face multiplied a
+        crankshaft's cylinders 1.25 to 1.7 times over in both directions for a few
+        patches at their holes."""
+        from NagataWB.meshing import sizing
+        face = self.faces[fi - 1]
+        uv = _face_uv(face, centres)
+        old_uv, old_factor = self.metric_maps.get(fi, (np.zeros((0, 2)), np.zeros(0)))
+        steps = self._metric_steps(fi)
+        su, sv, length = sizing.rule_metric(face, self.infos[fi - 1], steps)
+        scale = np.array([su, sv])
+        # the factor each patch had (its nearest map point within one element), then
+        # the smaller one it asks for
+        current = np.ones(len(uv))
+        if len(old_uv):
+            from scipy.spatial import cKDTree
+            d, k = cKDTree(old_uv * scale).query(uv * scale)
+            near = d <= length
+            current[near] = old_factor[k[near]]
+        shrink = np.where(ratios > 1.0, np.clip(np.nan_to_num(ratios, nan=2.0, posinf=2.0) ** (1.0 / 3.0),
+                                                1.25, 2.0), 1.0)
+        factor = current / shrink
+        self.metric_maps[fi] = (uv, factor)     # (the new patches cover the whole face)
+        missing = centres[ratios > 1.0]
+        if not len(missing):
+            return
+        from scipy.spatial import cKDTree
+        tree = cKDTree(missing)
+        for ei in set(self.face_edges[fi]):
+            pts = self.edge_samples.get(ei)
+            if pts is None or ei not in self.used_counts:
+                continue
+            d, k = tree.query(pts)
+            # (an edge within about one element of a missing patch)
+            near = d <= 2.0 * self.edges[ei - 1].Length / max(self.used_counts[ei], 1) + length
+            if near.any():
+                worst = float(shrink[ratios > 1.0][k[near]].max())
+                self.count_floor[ei] = max(self.count_floor.get(ei, 1),
+                                           int(math.ceil(self.used_counts[ei] * worst - 1e-9)))
 
     def _numpy_reference(self, fi):
         """Face fi's verify.FaceReference if its surface is evaluated with numpy, else
@@ -1468,6 +1541,10 @@ class _Plan:
                 "rule": sz.rule, "element": sz.element, "counts": dict(sz.counts),
                 "refinement": round(self.refinement[fi], 6), "patches": self.patch_counts.get(fi, 0),
                 "mesh": "unstructured" if fi in self.unstructured else "structured",
+                # a free curved face laid out in its (u, v) by its rule's steps (or at
+                # aspect one, its boundary too fine for the rule's anisotropy)
+                "layout": ("rule metric, aspect one" if fi in self.aspect_one else "rule metric")
+                if fi in self.metric_faces else None,
                 "fallback": fi in self.fallbacks,
                 "route": route if fi not in self.mesh_failed else None,
                 "counts_fixed_by": self.count_sources.get(fi, "rule"),
@@ -1505,6 +1582,20 @@ class _Plan:
         order = sorted(range(len(records)), key=lambda k: records[k]["index"])
         self.record_faces = [k + 1 for k in order]     # the shape's face of each record
         return [records[k] for k in order]
+
+
+def _face_uv(face, points):
+    """(u, v) of points on an analytic face, in the branch of its parameter range
+    (OCC's projection gives a periodic parameter in [0, period))."""
+    import FreeCAD
+    s = face.Surface
+    uv = np.array([s.parameter(FreeCAD.Vector(*map(float, p))) for p in points]).reshape(-1, 2)
+    u0, _, v0, _ = face.ParameterRange
+    if s.isUPeriodic():
+        uv[:, 0] = u0 + np.mod(uv[:, 0] - u0, s.UPeriod())
+    if s.isVPeriodic():
+        uv[:, 1] = v0 + np.mod(uv[:, 1] - v0, s.VPeriod())
+    return uv
 
 
 def _merge_profile(old, new):

@@ -8,6 +8,10 @@ face_plans  {face (1-based FaceN of shape.Faces): {"structured": bool, "quads": 
              "grading": optional growth of the size away from the boundary (planes),
              "size_map": optional [[x, y, z, h], ...] target sizes at points on the face
              (free-form faces sized by curvature; gmsh interpolates them),
+             "metric": optional (su, sv): the plane route lays the face out in
+             (su u, sv v) (a curved face laid out by its rule),
+             "plane_size_map": optional [[x, y, 0, h], ...] target sizes at points of
+             that plane (the plane route only),
              "counts": optional (n0, n1) minimum counts per direction of a structured face,
              directions as in face_topology(),
              "flat": optional flat_frame() of the plane a non-plane surface was
@@ -1020,6 +1024,10 @@ class _FaceBuilder:
                 job["size_map"] = size_map.tolist()
             else:                 # (the plane route has no 3D points: the finest size)
                 job["size"] = float(size_map[:, 3].min()) if not size else min(float(size), float(size_map[:, 3].min()))
+        if job["route"] != "occ" and fp.get("plane_size_map") is not None and route.startswith("plane"):
+            # sizes at points of the scaled (u, v) plane itself (a face refined locally in
+            # its rule's metric: pipeline._Plan.refine_locally)
+            job["size_map"] = np.asarray(fp["plane_size_map"], float).reshape(-1, 4).tolist()
         if job["route"] == "occ":
             curves = []
             index_of = edge_index(self.shape)

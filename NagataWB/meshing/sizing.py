@@ -164,6 +164,22 @@ def has_rule_metric(face, info, steps):
     return all(h and math.isfinite(h) and h > 0 for h in (steps.get(native[1]), steps.get(native[2])))
 
 
+def isotropic_steps(info, steps):
+    """The rule's steps capped so that its element is no longer in 3D across the circle
+    law's direction than along it (aspect one): the layout of a face whose boundary is
+    too fine for the rule's anisotropy (see rule_metric)."""
+    native = _NATIVE[info.kind]
+    out = dict(steps)
+    length = _metric_length(info, steps)
+    if info.kind == "torus":
+        # the toroidal angle's length is longest on the outer equator
+        ext = info.extents
+        out[native[1]] = min(out[native[1]], length / (abs(ext["major_radius"]) + ext["minor_radius"]))
+    else:
+        out[native[2]] = min(out[native[2]], length)      # (length per unit v is 1)
+    return out
+
+
 def _metric_length(info, steps):
     """The rule's element length across the circle law's direction (see rule_metric)."""
     ext = info.extents

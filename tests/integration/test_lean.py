@@ -41,21 +41,25 @@ def test_a_half_cylinder_bead_of_six_edges_takes_its_rule_not_its_boundary_spaci
     assert len(cyl) == 1 and cyl[0]["status"] == "ok", cyl
     rule = cyl[0]["counts"]["circumferential"] * cyl[0]["counts"]["axial"]
     assert cyl[0]["patches"] <= 4 * rule, cyl[0]
+    assert cyl[0]["layout"] == "rule metric", cyl[0]
     assert cyl[0]["measured"]["max_normal_deg"] <= 0.1
     value, per_face = lean.lean(_native(result, tmp_path), lean.curvature_counts(str(step)))
     assert value <= 3.0, (value, per_face)
     assert result.report["totals"]["patches"] <= 120, result.report["totals"]
 
 
-def test_a_cylinder_with_holes_keeps_its_isotropic_layout_and_the_tolerance(tmp_path):
-    """Beside a hole the rule's metric stretches elements across the hole's spacing
-    (slivers beside a sharp edge missed by 1.4 deg): such a face keeps the isotropic
-    layout, and every face meets the tolerance."""
+def test_a_cylinder_with_holes_is_laid_out_at_aspect_one_and_refined_where_it_misses():
+    """Beside a hole the rule's anisotropy stretches elements across the hole's spacing
+    (slivers beside a sharp edge missed by 1.4 deg): such a face is laid out at aspect
+    one in its (u, v), and refined only where its patches miss.  Filled isotropically
+    and refined whole it took 1 384 triangles (669 now)."""
     result = pipeline.convert(models.cylinder_with_hole(), pipeline.Options(), name="drilled")
     assert result.exit_code == 0, result.report["totals"]
     side = max((f for f in result.report["faces"] if f["type"] == "cylinder"),
                key=lambda f: f["patches"])
-    assert side["route"] != "plane", side      # (the metric's route)
+    assert side["layout"] == "rule metric, aspect one", side
+    assert side["refinement"] == 1.0        # (local: the rule's steps are kept)
+    assert side["patches"] <= 1000, side
     assert all(f["status"] == "ok" for f in result.report["faces"])
 
 
