@@ -127,9 +127,14 @@ def convert(source, options=None, name=None):
 
     _progress(options, "%s: recognising %d faces" % (name, len(shape.Faces)), 0.05)
     infos = [recognize.recognize(f) for f in shape.Faces]
+    fit_checks = {}
+    for i, (face, info) in enumerate(zip(shape.Faces, infos)):
+        if info.fitted:
+            infos[i], fit_checks[i + 1] = _checked_fit(face, info, options)
     timer.lap("recognise")
 
     plan = _Plan(shape, infos, options, name)
+    plan.fit_checks = fit_checks
     if options.time_limit is not None:
         plan.deadline = t_start + options.time_limit
     plan.face_map = face_map         # numbers in messages are the file's own
@@ -261,6 +266,30 @@ def convert(source, options=None, name=None):
     return Result(model=model, report=rep, exit_code=0 if not failed else 1, timings=timer.timings)
 
 
+def _checked_fit(face, info, options):
+    """(info, check) of a face recognised by fitting: the fit's own deviation from the
+    face over a grid borders included (recognize.fit_deviation); a fit off by more than
+    FIT_SHARE of an admissible error is refused and the face is free-form (sized by its
+    own curvature, measured against itself), said in check["refused"]."""
+    from NagataWB.cadinput import recognize
+    distance, normal, relative = recognize.fit_deviation(face, info)
+    check = {"kind": info.kind, "distance": distance, "normal_deg": normal,
+             "radial_percent": 100.0 * relative if info.kind != "plane" else None}
+    over = []
+    if options.normal_deg is not None and normal > FIT_SHARE * options.normal_deg:
+        over.append("normal %.3g deg" % normal)
+    if options.radial_percent is not None and check["radial_percent"] is not None and \
+            check["radial_percent"] > FIT_SHARE * options.radial_percent:
+        over.append("radial %.3g %%" % check["radial_percent"])
+    if options.distance is not None and distance > FIT_SHARE * options.distance:
+        over.append("distance %.3g" % distance)
+    if not over:
+        return info, check
+    check["refused"] = ("the %s fitted to it lies off the face by %s, over %g of the "
+                        "admissible error: meshed as free-form" % (info.kind, ", ".join(over), FIT_SHARE))
+    return recognize.as_freeform(face, info, check["refused"]), check
+
+
 class PassOverTime(Exception):
     """A refinement pass was still meshing at the time limit (see _Plan._poll)."""
 
@@ -334,6 +363,10 @@ def shape_topology(shape):
 BOUNDARY_GAP_SHARE = 0.5
 # a patch normal this far from the surface's is a fold of the patch, not an approximation error
 FOLD_DEG = 30.0
+# a surface recognised by fitting is accepted only if it lies off the face by less than
+# this share of each admissible error (_checked_fit; issue 24: "far below", "say under a
+# tenth of it")
+FIT_SHARE = 0.1
 # a face meshed by its rule's metric has no boundary spacing finer than this share of the
 # rule's element in that metric (else it is laid out at aspect one: _metric_fits)
 METRIC_BOUNDARY_SHARE = 0.5
@@ -447,6 +480,7 @@ class _Plan:
                           and fi not in self.left_out}
         self.unstructured |= set(self.size_maps)
         self.patch_errors = {}   # free-form face -> (patch centres, worst tolerance ratio per patch)
+        self.fit_checks = {}     # face -> its fit's deviation, if recognised by fitting (_checked_fit)
         self.metric_faces = set()  # faces the last plan laid out by their rule's metric
         self.aspect_one = set()    # those of them laid out at aspect one (_metric_fits)
         # face -> (points (P, 2) of its (u, v), size factors (P,) <= 1 on its rule's
@@ -636,8 +670,13 @@ class _Plan:
             if fi in self.unstructured:
                 self._try_metric(fi, face_plans)
             if smap is not None:
-                # no size of its own pushed onto its edges: they follow the map (above)
-                face_plans[fi] = {"quads": False, "structured": False, "size": None, "size_map": smap}
+                # no size of its own pushed onto its edges: they follow the map (above);
+                # the interior grows from a finer boundary up to the map's sizes (on the
+                # parameter plane's route, which takes the map's smallest size, the
+                # boundary's spacing filled a flat extrusion of gmsh_part.step with
+                # 10 259 triangles)
+                face_plans[fi] = {"quads": False, "structured": False, "size": None, "size_map": smap,
+                                  "grow": PLANE_GRADING}
             if ext is not None:
                 # a grid (the tri policy splits its quads as on a cylinder); meshed freely
                 # only as a fallback, no finer than its boundary
@@ -1064,7 +1103,7 @@ class _Plan:
         for fi, info, face, ids, uv, tri, quad in asm_faces:
             # (made only if some node needs its foot: see face_node_normals)
             reference = functools.partial(self._numpy_reference, fi) \
-                if (info.surface is None or info.fitted) and bspline.supports(face.Surface) else None
+                if info.surface is None and bspline.supports(face.Surface) else None
             normals = assemble.face_node_normals(face, info, nodes[ids], uv, reference=reference)
             apex = set()
             if info.surface is None:
@@ -1207,8 +1246,7 @@ class _Plan:
                 failing[fi] = math.inf
                 continue
             else:
-                per_kind, maxima = verify.measure_face(model, fi, ref,
-                                                       freeform=info.surface is None or info.fitted)
+                per_kind, maxima = verify.measure_face(model, fi, ref, freeform=info.surface is None)
                 self.patch_measures[fi] = per_kind
                 if fi in self.size_maps or fi in self.metric_faces:
                     ratios = verify.patch_ratios(per_kind, opt.tolerance_dict())
@@ -1226,12 +1264,12 @@ class _Plan:
         return failing
 
     def _reference(self, fi, info, verify):
-        """What face fi is measured against: its surface where that is the file's own
-        (an OCC plane, cylinder, ...), else the CAD face itself: a surface recognised by
-        fitting (a B-spline within 1e-6 of a torus, say) is sized by its fit, but the
-        fit's own deviation is no error of ours to leave unmeasured (a fusee B-spline
-        lay 0.196 deg off the torus fitted to it)."""
-        if info.surface is not None and not info.fitted:
+        """What face fi is measured against: its recognised surface (a fitted one only
+        if it lies off the face by less than FIT_SHARE of the tolerance over a grid of
+        it: _checked_fit), else the CAD face.  (Measured against the CAD face, a fusee
+        B-spline cylinder exact to 1e-10 deg "missed" by 3.6 deg at its edges, which lie
+        0.003 off it: the feet of patch points beyond its parameter box.)"""
+        if info.surface is not None:
             return _reference_surface(info, self.options.flip)
         return verify.FaceReference(self.faces[fi - 1], flip=self.options.flip)
 
@@ -1472,8 +1510,7 @@ class _Plan:
         if fi not in self.numpy_references:
             from NagataWB.verification import bspline, verify
             ref = None
-            info = self.infos[fi - 1]
-            if (info.surface is None or info.fitted) and bspline.supports(self.faces[fi - 1].Surface):
+            if self.infos[fi - 1].surface is None and bspline.supports(self.faces[fi - 1].Surface):
                 ref = verify.FaceReference(self.faces[fi - 1], remember=False)
             self.numpy_references[fi] = ref if ref is not None and ref.vectorised else None
         return self.numpy_references[fi]
@@ -1553,10 +1590,9 @@ class _Plan:
                 "estimated_patches": self.estimates.get(fi),
                 "route_attempts": [list(a) for a in attempts],
                 "predicted": dict(sz.predicted), "measured": meas,
-                # a fitted surface's own deviation from the CAD face at recognition's
-                # samples (the face is measured against the CAD face itself)
-                "fit_deviation": {"distance": info.deviation, "boundary_distance": info.boundary_deviation,
-                                  "normal_deg": info.normal_deviation_deg} if info.fitted else None,
+                # a fitted surface's own deviation from the CAD face over a grid of it, and
+                # whether the fit was refused (the face is measured against itself)
+                "fit_deviation": self.fit_checks.get(fi),
                 "status": "ok" if ratio <= 1.0 and fi not in self.mesh_failed and fi not in self.unverified else "failed"})
             if fi in self.inner:
                 records[-1].update(status="inner", reason=self.left_out[fi][1])

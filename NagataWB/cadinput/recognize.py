@@ -12,6 +12,7 @@ normals agree within sqrt(rel_tol) rad.  See docs/recognition.md.
 The returned core.surfaces object has its `sense` (a plane: its normal) chosen so that
 surface.normal(p) equals face.normalAt(u, v): the face orientation is respected.
 """
+import dataclasses
 import math
 from dataclasses import dataclass, field
 
@@ -502,6 +503,67 @@ def recognize(face, rel_tol=1e-6):
         v_period=surface_obj.VPeriod() if surface_obj.isVPeriodic() else None,
         fitted=native is None and surf is not None, deviation=dev, boundary_deviation=dev_b,
         normal_deviation_deg=ang, area=face.Area, closest=closest, notes=notes)
+
+
+# samples per parameter direction of a fitted face's check against its fit (fit_deviation)
+FIT_CHECK_GRID = 32
+
+
+def fit_deviation(face, info, n=FIT_CHECK_GRID):
+    """(largest distance, largest normal angle in degrees, largest distance relative to
+    the local radius) of a fitted face's own surface from its fit, on an n x n grid of its
+    parameter box borders included: recognition's samples are cell centres, and a
+    fusee B-spline recognised as a torus lay 0.196 deg off it between them."""
+    u0, u1, v0, v1 = face.ParameterRange
+    U, V = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
+    P, N = _numpy_samples(face, U.ravel(), V.ravel())
+    if P is None:
+        pts, nrm = [], []
+        for u, v in zip(U.ravel(), V.ravel()):
+            try:
+                p, q = face.valueAt(u, v), face.normalAt(u, v)
+            except Exception:      # singular point of the parametrisation
+                continue
+            pts.append(_vec(p))
+            nrm.append(_vec(q))
+        P, N = np.array(pts).reshape(-1, 3), np.array(nrm).reshape(-1, 3)
+    good = np.all(np.isfinite(N), axis=1) & (np.abs(np.linalg.norm(N, axis=1) - 1.0) <= 1e-6)
+    P, N = P[good], N[good]
+    if not len(P):
+        return 0.0, 0.0, 0.0
+    d = np.abs(info.surface.signed_distance(P))
+    ang = S.angle_deg(N, info.surface.normal(P))
+    relative = 0.0
+    if info.kind != "plane":
+        relative = float(np.max(d / np.maximum(np.abs(info.surface.char_radius(P)), 1e-300)))
+    return float(d.max()), float(np.nanmax(ang)), relative
+
+
+def _numpy_samples(face, u, v):
+    """Points and oriented unit normals of a face at (u, v) by the numpy evaluator of its
+    surface (verification.bspline: B-splines, Beziers, revolutions), or (None, None)."""
+    from NagataWB.verification import bspline
+    if not bspline.supports(face.Surface):
+        return None, None
+    try:
+        ev = bspline.from_freecad(face.Surface, box=face.ParameterRange)
+    except bspline.BSplineError:
+        return None, None
+    x, xu, xv = ev.evaluate(u, v, 1)[:3]
+    n = np.cross(xu, xv)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        n = n / np.linalg.norm(n, axis=1, keepdims=True)
+    return x, (-n if face.Orientation == "Reversed" else n)
+
+
+def as_freeform(face, info, why):
+    """The FaceInfo of a face whose fit is refused: free-form, with the refused fit and
+    why in its notes and `closest`."""
+    closest = {"kind": info.kind, "deviation": info.deviation, "relative": None,
+               "normal_deg": info.normal_deviation_deg}
+    return dataclasses.replace(info, kind="freeform", params={}, surface=None, fitted=False,
+                               extents=dict(_freeform_extents(face), area=face.Area),
+                               closest=closest, notes=list(info.notes) + [why])
 
 
 def classify_shape(shape, rel_tol=1e-6):

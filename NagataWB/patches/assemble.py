@@ -46,9 +46,8 @@ def face_node_normals(face, info, points, uv, reference=None):
     """Oriented unit normals of one CAD face at points (n, 3), uv (n, 2) its parameters.
     reference: a function giving the face's verify.FaceReference (or None), called if a
     node needs its foot (its numpy path finds the feet of all such nodes at once)."""
-    if info.surface is not None and not info.fitted:
+    if info.surface is not None:
         return info.surface.normal(points)
-    # (a fitted surface's normals are its fit's: the CAD face's own are the exact ones)
     import FreeCAD
     points = np.asarray(points, float).reshape(-1, 3)
     uv = np.array(uv, float).reshape(-1, 2)

@@ -1,6 +1,6 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
 """Real parts right and lean (issue 24): curved faces of any outline laid out by their
-rule's metric, fitted surfaces measured against the CAD face.  Real FreeCAD and gmsh on
+rule's metric, fitted surfaces checked over the face.  Real FreeCAD and gmsh on
 generated models; lean from ../shared/tools/leanref.py (the CAD's own curvature counts)."""
 import json
 import os
@@ -63,16 +63,36 @@ def test_a_cylinder_with_holes_is_laid_out_at_aspect_one_and_refined_where_it_mi
     assert all(f["status"] == "ok" for f in result.report["faces"])
 
 
-def test_a_fitted_surface_is_measured_against_the_cad_face_and_its_fit_reported():
-    """A cylinder stored as a B-spline is recognised by fitting: sized by its fit, but
-    measured against the CAD face (and its node normals taken from it), the fit's own
-    deviation in the report."""
+def test_a_fitted_surface_is_checked_over_the_face_and_its_deviation_reported():
+    """A cylinder stored as a B-spline is recognised by fitting; the fit is checked over
+    a grid of the face (borders included) before it is trusted, and the report gives
+    its deviation."""
     result = pipeline.convert(models.nurbs_cylinder(), pipeline.Options(), name="nurbs")
     assert result.exit_code == 0
     cyl = [f for f in result.report["faces"] if f["type"] == "cylinder"]
     assert len(cyl) == 1
     fit = cyl[0]["fit_deviation"]
     assert fit is not None and fit["distance"] < 1e-9 and fit["normal_deg"] < 1e-9, fit
-    # the CAD face is an exact rational cylinder: the circle law's errors, measured on it
+    assert "refused" not in fit
+    # the CAD face is an exact rational cylinder: the circle law's errors
     assert 0.05 < cyl[0]["measured"]["max_normal_deg"] <= 0.1, cyl[0]["measured"]
     assert cyl[0]["measured"]["max_radial_percent"] <= 0.02
+
+
+def test_a_fit_off_the_face_by_more_than_a_tenth_of_the_tolerance_is_refused():
+    """The fit's own deviation is measured over a grid of the face, borders included;
+    one over FIT_SHARE of an admissible error makes the face free-form, said why.  A
+    B-spline cylinder's fit is exact to about 1e-13 deg: accepted at the defaults,
+    refused at a normal tolerance of 1e-14 deg."""
+    from NagataWB.cadinput import recognize
+    face = [f for f in models.nurbs_cylinder().Faces
+            if recognize.recognize(f).kind == "cylinder"][0]
+    info = recognize.recognize(face)
+    assert info.fitted
+    kept, check = pipeline._checked_fit(face, info, pipeline.Options())
+    assert kept is info and "refused" not in check
+    assert 0.0 <= check["normal_deg"] < 1e-6 and check["distance"] < 1e-9
+    strict = pipeline.Options(normal_deg=check["normal_deg"] / pipeline.FIT_SHARE / 2.0 or 1e-300)
+    demoted, check = pipeline._checked_fit(face, info, strict)
+    assert demoted.kind == "freeform" and demoted.surface is None and not demoted.fitted
+    assert "refused" in check and check["refused"] in demoted.notes
