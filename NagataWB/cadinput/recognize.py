@@ -86,6 +86,13 @@ def _grid_samples(face, n=GRID):
     u0, u1, v0, v1 = face.ParameterRange
     us = u0 + (np.arange(n) + 0.5) / n * (u1 - u0)
     vs = v0 + (np.arange(n) + 0.5) / n * (v1 - v0)
+    U, V = np.meshgrid(us, vs, indexing="ij")
+    P, N = _numpy_samples(face, U.ravel(), V.ravel())
+    if P is not None:
+        # (B-splines and revolutions in numpy: FreeCAD's valueAt and normalAt were 4 of
+        # the fusee's 13 s of recognition)
+        good = np.all(np.isfinite(N), axis=1) & (np.abs(np.linalg.norm(N, axis=1) - 1.0) <= 1e-6)
+        return np.column_stack([U.ravel(), V.ravel()])[good], P[good], N[good]
     uv, pts, nrm = [], [], []
     for u in us:
         for v in vs:
@@ -126,7 +133,7 @@ def _on_face(face, p, tol):
 
 def _fit_plane(P, N):
     c = P.mean(axis=0)
-    n = np.linalg.svd(P - c)[2][-1]
+    n = np.linalg.svd(P - c, full_matrices=False)[2][-1]
     if np.dot(n, N.sum(axis=0)) < 0:
         n = -n
     return S.Plane(c, n)
@@ -146,7 +153,7 @@ def _axis_from_normal_plane(P, N):
     """Axis of a cylinder or cone: its normals make a constant angle with the axis, so
     their tips lie on a plane whose normal is the axis direction; the axis point is the
     least-squares meeting point of the normal lines with it."""
-    d = np.linalg.svd(N - N.mean(axis=0))[2][-1]
+    d = np.linalg.svd(N - N.mean(axis=0), full_matrices=False)[2][-1]
     c0 = P.mean(axis=0)
     B = np.cross(N, d)
     a = np.linalg.lstsq(B, np.einsum("ij,ij->i", B, P - c0), rcond=None)[0]
@@ -160,7 +167,7 @@ def _axis_from_normal_lines(P, N, scale):
     c0 = P.mean(axis=0)
     Q = (P - c0) / scale
     A = np.hstack([np.cross(Q, N), N])
-    v = np.linalg.svd(A)[2][-1]
+    v = np.linalg.svd(A, full_matrices=False)[2][-1]
     d, m = v[:3], v[3:]
     nd = np.linalg.norm(d)
     if nd < 1e-9:
