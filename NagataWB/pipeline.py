@@ -717,13 +717,23 @@ class _Plan:
         self._graded_plane_edges(face_plans, requests)
         aspect_one = set()
         for fi in sorted(self.unstructured):
-            if face_plans[fi].get("metric") and not self._metric_fits(fi, face_plans[fi], requests):
-                # too fine a boundary for the rule's anisotropy: the same layout at aspect
-                # one in 3D, its edges no coarser than that (a seam of one element beside
-                # such elements left triangles 1.5 steps wide)
-                steps = sizing.isotropic_steps(self.infos[fi - 1], self._metric_steps(fi))
+            if face_plans[fi].get("metric"):
+                if self._metric_fits(fi, face_plans[fi], requests):
+                    # the rule's own layout; its triangles no shorter across than half
+                    # their length along the circumference (a thin band's triangles, long
+                    # along it, have the seed's triangle excess at a small aspect: a
+                    # 650 mm cylinder band of an impeller missed by 0.45 deg)
+                    steps = self._metric_steps(fi)
+                else:
+                    # too fine a boundary for the rule's anisotropy: the same layout at
+                    # aspect one in 3D (a seam of one element beside such elements left
+                    # triangles 1.5 steps wide)
+                    steps = sizing.isotropic_steps(self.infos[fi - 1], self._metric_steps(fi))
+                    aspect_one.add(fi)
+                if not face_plans[fi]["quads"]:
+                    steps = sizing.triangle_steps(self.infos[fi - 1], steps)
                 face_plans[fi] = self._metric_plan(fi, steps)
-                aspect_one.add(fi)
+                # its edges no coarser than that layout
                 for ei in set(self.face_edges[fi]):
                     if ei in self.edge_samples:
                         n = math.ceil(sizing.metric_span(self.infos[fi - 1], steps, self.edge_samples[ei]) - 1e-9)
@@ -807,14 +817,16 @@ class _Plan:
 
     def _metric_quads(self, fi):
         # (recombined quads of a free layout came out skewed beside holes and missed by
-        # 4.9 deg on a cylinder with a hole, where its triangles missed by 1.4: triangles
-        # unless quads are forced, as on every free curved face)
+        # 4.9 deg on a cylinder with a hole, where its triangles missed by 1.4; on a
+        # strip of one element across, gmsh inserted a row of nodes and skewed them,
+        # 0.34 deg: triangles unless quads are forced, as on every free curved face)
         return self.options.elements == "quad"
 
-    def _metric_plan(self, fi, steps=None):
+    def _metric_plan(self, fi, steps=None, quads=None):
         """The plan of a curved face of any outline meshed by its rule: in its own (u, v)
         scaled by the rule (sizing.rule_metric; steps: other steps than the rule's), the
-        interior graded up to the rule's size from its boundary's spacing; None where the
+        interior graded up to the rule's size from its boundary's spacing (quads: whether
+        recombined, else _metric_quads); None where the
         face has no such metric (planes, free-form faces, B-splines recognised as
         canonical surfaces)."""
         from NagataWB.meshing import sizing
@@ -822,7 +834,7 @@ class _Plan:
         if steps is None:
             return None
         su, sv, length = sizing.rule_metric(self.faces[fi - 1], self.infos[fi - 1], steps)
-        quads = self._metric_quads(fi)
+        quads = self._metric_quads(fi) if quads is None else quads
         if not quads:
             length *= METRIC_TRI_SIZE
         plan = {"quads": quads, "structured": False, "size": length,

@@ -180,6 +180,26 @@ def isotropic_steps(info, steps):
     return out
 
 
+# the seed's triangle rule holds down to an aspect (across / along) of 0.5 (2.2.1)
+TRIANGLE_MIN_ASPECT = 0.5
+
+
+def triangle_steps(info, steps):
+    """The rule's steps for triangles laid out in its metric: the step along the circle
+    law's direction no longer than the element across allows at TRIANGLE_MIN_ASPECT, the
+    element across being the rule's step or the face's own extent that way, if less (a
+    thin band).  Tori keep theirs (both their directions are curved)."""
+    if info.kind == "torus":
+        return dict(steps)
+    native = _NATIVE[info.kind]
+    ext = info.extents
+    across = min(steps[native[2]], ext.get("length", ext.get("slant_length", math.inf)))
+    radius = ext["radius"] if info.kind == "cylinder" else max(ext["radius_max"], 1e-300)
+    out = dict(steps)
+    out[native[1]] = min(out[native[1]], across / TRIANGLE_MIN_ASPECT / radius)
+    return out
+
+
 def _metric_length(info, steps):
     """The rule's element length across the circle law's direction (see rule_metric)."""
     ext = info.extents
