@@ -68,6 +68,7 @@ def _formats(text):
 
 
 def build_parser():
+    from NagataWB import pipeline     # (its defaults; numpy only, FreeCAD is not imported)
     p = _Parser(prog="nagata", description="Turn CAD tool geometry into verified Nagata contact surfaces.")
     sub = p.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
@@ -97,11 +98,11 @@ def build_parser():
                    help="refuse inputs that would need more patches (default 2000000)")
     c.add_argument("--mesh-timeout", type=_positive, default=600.0, metavar="S",
                    help="time limit of one meshing run in seconds (default 600)")
-    c.add_argument("--time-limit", type=_optional_positive, default=240.0, metavar="S",
+    c.add_argument("--time-limit", type=_optional_positive, default=pipeline.DEFAULT_TIME_LIMIT, metavar="S",
                    help="start no refinement pass that would end more than S seconds after the "
                         "input's start, and measure no face after S seconds (reported failed, "
                         "not verified); the faces still missing are reported (exit 1) "
-                        "(default 240; 'off': refine up to the pass limit)")
+                        "(default %g; 'off': refine up to the pass limit)" % pipeline.DEFAULT_TIME_LIMIT)
     c.add_argument("--jobs", type=int, default=1, metavar="N", help="convert N files in parallel")
     c.add_argument("--force", action="store_true", help="overwrite existing outputs")
     c.add_argument("--quiet", action="store_true", help="no progress on standard error")

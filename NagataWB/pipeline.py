@@ -25,6 +25,13 @@ from NagataWB.cadinput import faceeval
 from NagataWB.meshing import meshplan
 
 
+# seconds after which no refinement pass is started and no face measured (the CLI's and
+# the document object's default too): a part comes out in about two minutes at most on a
+# 2-core machine, what still misses reported (at 240 s the fusee and a crankshaft took
+# 150 to 250 s for a few more faces)
+DEFAULT_TIME_LIMIT = 100.0
+
+
 @dataclass
 class Options:
     radial_percent: Optional[float] = 0.02   # admissible max radial error, % of the local radius
@@ -38,7 +45,7 @@ class Options:
     mesh_timeout: float = 600.0              # seconds for one gmsh run
     # no refinement pass is started that would end past this many seconds since the start
     # (its length foreseen from the last pass's); None: no limit
-    time_limit: Optional[float] = 240.0
+    time_limit: Optional[float] = DEFAULT_TIME_LIMIT
     sew_tolerance: Optional[float] = None
     progress: Optional[Callable[[str, float], None]] = None   # (stage message, fraction 0..1)
     cancel: Optional[Callable[[], bool]] = None               # returns True to stop

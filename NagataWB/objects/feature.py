@@ -131,6 +131,7 @@ class ContactSurface:
         self._add_properties(obj)
 
     def _add_properties(self, obj):
+        from NagataWB import pipeline
         present = set(obj.PropertiesList)
         for name, ptype, group, tip in INPUTS:
             if name not in present:
@@ -142,7 +143,7 @@ class ContactSurface:
                 elif name == "RefinePasses":
                     obj.RefinePasses = 3
                 elif name == "TimeLimit":
-                    obj.TimeLimit = 240.0
+                    obj.TimeLimit = pipeline.DEFAULT_TIME_LIMIT
         for name, ptype, group, tip in OUTPUTS:
             if name not in present:
                 obj.addProperty(ptype, name, group, tip, PROP_READONLY | PROP_OUTPUT)
@@ -382,6 +383,7 @@ def _model_face(model, index):
 
 def options_from(obj, progress=None, cancel=None):
     """pipeline.Options from the object's properties (0 means a tolerance is not used)."""
+    from NagataWB import pipeline
     from NagataWB.pipeline import Options
     radial = obj.RadialPercent or None
     normal = obj.NormalDeg or None
@@ -396,7 +398,7 @@ def options_from(obj, progress=None, cancel=None):
     if obj.RefinePasses < 0:
         raise InputError("%s.RefinePasses: must not be negative, got %d" % (obj.Label, obj.RefinePasses))
     # (a document saved before the property existed: the pipeline's default)
-    limit = float(getattr(obj, "TimeLimit", 240.0))
+    limit = float(getattr(obj, "TimeLimit", pipeline.DEFAULT_TIME_LIMIT))
     if not math.isfinite(limit) or limit < 0:
         raise InputError("%s.TimeLimit: must be 0 (no limit) or a positive number of seconds, "
                          "got %g" % (obj.Label, limit))

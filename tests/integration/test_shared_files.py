@@ -40,7 +40,7 @@ import modelcheck
 EXTENSIONS = (".step", ".stp", ".igs", ".iges", ".brep", ".brp")
 FILES = sorted(os.path.basename(p) for p in glob.glob(os.path.join(SHARED_CAD, "*"))
                if p.lower().endswith(EXTENSIONS))
-HANG_S = 900            # a conversion still running after this is hung (defaults: 240 s limit)
+HANG_S = 900            # a conversion still running after this is hung (defaults: 100 s limit)
 COVER_RTOL = 1e-3       # all patches' area against all CAD faces'
 FACE_AREA_RTOL = 0.02   # one ok face's patch area against its CAD face (drift, see above)
 SAMPLE_PATCHES = 40     # patches per ok face re-measured with the finer search
