@@ -568,6 +568,27 @@ def cylinder_with_hole(radius=10.0, height=20.0, hole=2.0):
     return _checked(_one_solid(body.cut(drill)), "cylinder_with_hole")
 
 
+def fillet_chain(length=60.0, width=40.0, height=20.0, corner=6.0, edge=2.5):
+    """A block with rounded vertical corners whose top edges are filleted all round: a
+    chain of cylinders and tori (where the top fillet turns round a corner) between
+    planes."""
+    _, Part = _fc()
+    block = Part.makeBox(length, width, height)
+    block = block.makeFillet(corner, [e for e in block.Edges
+                                      if abs(e.Vertexes[0].Point.z - e.Vertexes[-1].Point.z) > 0.5 * height])
+    top = [e for e in block.Edges if all(abs(v.Point.z - height) < 1e-6 for v in e.Vertexes)]
+    return _checked(block.makeFillet(edge, top), "fillet_chain")
+
+
+def trimmed_bspline(size=50.0, bump=0.06, radius=18.0):
+    """A B-spline sheet (bspline_sheet) trimmed to a circular outline (its common with a
+    cylinder across it): one free-form face bounded by two B-spline edges."""
+    V, Part = _fc()
+    sheet = bspline_sheet(length=size, width=size, bump=bump)
+    drum = Part.makeCylinder(radius, 200.0, V(0.5 * size, 0.5 * size, -100.0), V(0, 0, 1))
+    return _checked(sheet.common(drum).Faces[0], "trimmed_bspline")
+
+
 def nurbs_cylinder(radius=5.0, height=12.0):
     """A cylinder whose side is stored as a B-spline (toNurbs): recognised by fitting."""
     _, Part = _fc()

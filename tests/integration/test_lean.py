@@ -63,6 +63,36 @@ def test_a_cylinder_with_holes_is_laid_out_at_aspect_one_and_refined_where_it_mi
     assert all(f["status"] == "ok" for f in result.report["faces"])
 
 
+def test_a_fillet_chain_of_cylinders_and_tori_is_lean_and_within_the_tolerance(tmp_path):
+    """Rounded corners and a top fillet all round: grids of the rule's counts, lean by
+    the CAD's own curvature counts, every patch within the tolerance."""
+    step = tmp_path / "chain.step"
+    models.fillet_chain().exportStep(str(step))
+    result = pipeline.convert(str(step), pipeline.Options())
+    assert result.exit_code == 0, result.report["totals"]
+    kinds = {f["type"] for f in result.report["faces"]}
+    assert {"cylinder", "torus", "plane"} <= kinds, kinds
+    native = _native(result, tmp_path)
+    assert lean.worst_normal_deg(native) <= 0.1
+    value, per_face = lean.lean(native, lean.curvature_counts(str(step)))
+    assert value <= 3.0, (value, per_face)
+
+
+def test_a_trimmed_bspline_face_with_a_curved_outline_has_no_fold_and_says_why_it_misses(tmp_path):
+    """A free-form face trimmed to a circle: no patch folds (none is more than 10 deg off
+    the CAD normal), and where it misses the tolerance the report says why.  (Its lean
+    is 17.5 here, leanref's count 2.4: free-form sizing is not lean yet, issue 24.)"""
+    step = tmp_path / "trimmed.step"
+    models.trimmed_bspline().exportStep(str(step))
+    result = pipeline.convert(str(step), pipeline.Options())
+    assert result.exit_code in (0, 1)
+    face = result.report["faces"][0]
+    assert face["type"] == "freeform" and face["patches"] > 0
+    assert face["measured"]["max_normal_deg"] < 10.0, face["measured"]
+    if face["status"] != "ok":
+        assert face.get("reason"), face
+
+
 def test_a_fitted_surface_is_checked_over_the_face_and_its_deviation_reported():
     """A cylinder stored as a B-spline is recognised by fitting; the fit is checked over
     a grid of the face (borders included) before it is trusted, and the report gives
