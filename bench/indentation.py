@@ -41,7 +41,6 @@ import math
 import os
 import re
 import shutil
-import subprocess
 import sys
 import tempfile
 import time
@@ -49,6 +48,7 @@ import time
 import numpy as np
 
 from _paths import ROOT
+from ccx_tools import ccx_version, flat_ccx_text, id_lines, run_ccx, tool_text  # noqa: F401 (flat_ccx_text: kept importable from here)
 
 INDENTER = os.path.join(ROOT, "resources", "samples", "indenter.step")
 RADIUS = 5.0            # mm, the indenter sphere
@@ -161,35 +161,6 @@ def convert_tool(normal_deg):
     return convert(INDENTER, Options(radial_percent=None, normal_deg=normal_deg)).model
 
 
-def tool_text(model, flat, thickness):
-    """The tool as ccx model data: the `ccx` export (exact S6/S8R), or flat S3/S4 shells on
-    the corner nodes laid out as the same cards (sets, TOOL_REF, TOOL_ROT, TOOL_SURFACE)."""
-    from NagataWB.exporters import calculix
-    if not flat:
-        return calculix.to_text(model, thickness=thickness)
-    return flat_ccx_text(model, thickness)
-
-
-def flat_ccx_text(model, thickness):
-    # no *NORMAL: ccx takes the facet normals; with OFFSET=0.5 the contact face is the facet
-    from NagataWB.exporters.abaqus import FE_REAL, Deck, material_cards, thickness_of
-    from NagataWB.exporters.calculix import OFFSET
-    deck = Deck(model, False, {"tri": "S3", "quad": "S4"}, extra=2)
-    ref, rot = deck.extra
-    sets, names = deck.face_sets()
-    t = thickness_of(deck.points, thickness)
-    return "".join([
-        deck.nodes(),
-        "*NSET, NSET=TOOL_NODES, GENERATE\n%d, %d, 1\n" % (deck.node_ids[0], ref - 1),
-        "*NSET, NSET=TOOL_REF\n%d\n*NSET, NSET=TOOL_ROT\n%d\n" % (ref, rot),
-        deck.elements(), sets,
-        material_cards(model, "TOOL_MATERIAL", None),
-        "*SHELL SECTION, ELSET=TOOL, MATERIAL=TOOL_MATERIAL, OFFSET=%g\n%s\n" % (OFFSET, FE_REAL % t),
-        "*RIGID BODY, NSET=TOOL_NODES, REF NODE=%d, ROT NODE=%d\n" % (ref, rot),
-        "*SURFACE, TYPE=ELEMENT, NAME=TOOL_SURFACE\n",
-        "".join("%s, SPOS\n" % n for n in names)])
-
-
 def tool_figures(model):
     """Element count, largest edge l/r, and at the tip (the node nearest the origin) the
     longest edge of its elements (l/r) and their number."""
@@ -209,11 +180,6 @@ def tool_figures(model):
 
 
 # ------------------------------------------------------------------ the job
-def _id_lines(ids, per=16):
-    ids = np.asarray(ids)
-    return "".join(", ".join(str(int(i)) for i in ids[s:s + per]) + "\n" for s in range(0, len(ids), per))
-
-
 def job_text(tool_file, nodes, hexes, first_node, first_element, penalty):
     """The ccx job around the tool deck (read by *INCLUDE) and the block."""
     from NagataWB.exporters.abaqus import FE_REAL
@@ -232,10 +198,10 @@ def job_text(tool_file, nodes, hexes, first_node, first_element, penalty):
         "*INCLUDE, INPUT=%s\n" % tool_file,
         "*NODE, NSET=BLOCK_NODES\n", xyz,
         "*ELEMENT, TYPE=%s, ELSET=BLOCK\n" % BLOCK_ELEMENT, elements,
-        "*NSET, NSET=XSYM\n", _id_lines(ids[np.abs(nodes[:, 0]) < tol]),
-        "*NSET, NSET=YSYM\n", _id_lines(ids[np.abs(nodes[:, 1]) < tol]),
-        "*NSET, NSET=BOTTOM\n", _id_lines(ids[np.abs(nodes[:, 2] - nodes[:, 2].min()) < tol]),
-        "*ELSET, ELSET=CONTACT_ELEMENTS\n", _id_lines(first_element + np.nonzero(upper)[0]),
+        "*NSET, NSET=XSYM\n", id_lines(ids[np.abs(nodes[:, 0]) < tol]),
+        "*NSET, NSET=YSYM\n", id_lines(ids[np.abs(nodes[:, 1]) < tol]),
+        "*NSET, NSET=BOTTOM\n", id_lines(ids[np.abs(nodes[:, 2] - nodes[:, 2].min()) < tol]),
+        "*ELSET, ELSET=CONTACT_ELEMENTS\n", id_lines(first_element + np.nonzero(upper)[0]),
         "*MATERIAL, NAME=ALUMINIUM\n*ELASTIC\n%s, %s\n" % (FE_REAL % E_BLOCK, FE_REAL % NU_BLOCK),
         "*SOLID SECTION, ELSET=BLOCK, MATERIAL=ALUMINIUM\n",
         "*SURFACE, NAME=BLOCK_TOP, TYPE=ELEMENT\nCONTACT_ELEMENTS, S2\n",
@@ -287,26 +253,9 @@ def run_case(workdir, name, model, flat, block, penalty, thickness):
     first = 1001 if len(model.nodes) * 4 < 1000 else 10 ** int(math.ceil(math.log10(len(model.nodes) * 4))) + 1
     with open(os.path.join(workdir, name + ".inp"), "w") as fh:
         fh.write(job_text(tool_file, block[0], block[1], first, first, penalty))
-    t0, cpu0 = time.perf_counter(), _child_cpu()
-    env = dict(os.environ, OMP_NUM_THREADS="1")
-    proc = subprocess.run(["nice", "ccx", name], cwd=workdir, capture_output=True, text=True, env=env)
-    seconds, cpu = time.perf_counter() - t0, _child_cpu() - cpu0
-    log = proc.stdout + proc.stderr
-    with open(os.path.join(workdir, name + ".log"), "w") as fh:
-        fh.write(log)
-    dat = os.path.join(workdir, name + ".dat")
-    if proc.returncode != 0 or "Job finished" not in log or not os.path.exists(dat):
-        tail = " | ".join(l.strip() for l in log.strip().splitlines()[-4:])
-        raise RuntimeError("ccx %s failed (exit %d): %s" % (name, proc.returncode, tail))
+    dat, stats = run_ccx(workdir, name)
     rows = read_dat(dat)
-    iterations = len(re.findall(r"^ iteration \d+", log, re.M))
-    return [v for _, v in sorted(rows.items())], {"seconds": seconds, "cpu_seconds": cpu, "iterations": iterations}
-
-
-def _child_cpu():
-    import resource
-    r = resource.getrusage(resource.RUSAGE_CHILDREN)
-    return r.ru_utime + r.ru_stime
+    return [v for _, v in sorted(rows.items())], {k: stats[k] for k in ("seconds", "cpu_seconds", "iterations")}
 
 
 # ------------------------------------------------------------------ report
@@ -430,12 +379,6 @@ def plot(doc, path):
     plt.close(fig)
 
 
-def _ccx_version():
-    out = subprocess.run(["ccx", "-v"], capture_output=True, text=True).stdout
-    m = re.search(r"Version\s+(\S+)", out)
-    return m.group(1) if m else "?"
-
-
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--out", required=True, help="output folder")
@@ -458,7 +401,7 @@ def main(argv=None):
     runs = QUICK_RUNS if args.quick else FULL_RUNS
     blocks = {key: block_mesh(**BLOCKS[key]) for key in sorted({r[1] for r in runs})}
     work = args.keep or tempfile.mkdtemp(prefix="indentation-")
-    doc = {"ccx": _ccx_version(), "quick": bool(args.quick), "penalty_MPa_per_mm": args.penalty,
+    doc = {"ccx": ccx_version(), "quick": bool(args.quick), "penalty_MPa_per_mm": args.penalty,
            "tool_thickness_mm": args.thickness, "tools": {},
            "blocks": {k: dict(BLOCKS[k], nodes=len(b[0]), elements=len(b[1]), h=0.6 / 12, element=BLOCK_ELEMENT)
                       for k, b in blocks.items()}}
