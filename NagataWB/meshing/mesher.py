@@ -643,7 +643,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                         elif route.startswith("plane"):
                             fm = build.from_plane(fi, data, loops[fi], job, face_plans.get(fi, {}))
                         else:
-                            fm = build.from_occ(fi, data, edge_ids, face_plans.get(fi, {}))
+                            fm = build.from_occ(fi, data, edge_ids, face_plans.get(fi, {}), loops.get(fi))
                         fm.route = named
                         if fi not in cusp_faces:
                             # (a graded plan is a plane's: pipeline.mesh_plan)
@@ -1211,7 +1211,9 @@ class _FaceBuilder:
         return self._finish(fi, tri, quad, tri_uv, quad_uv, node_uv, structured=False,
                             quads=bool(job["quads"]))
 
-    def from_occ(self, fi, data, edge_ids, fp):
+    def from_occ(self, fi, data, edge_ids, fp, loops=None):
+        """loops: the face's boundary.face_loops, whose p-curve (u, v) of the boundary nodes
+        are taken where they map back onto the node (else those nodes are projected)."""
         import FreeCAD
         face = self.faces[fi - 1]
         xyz = data["node_xyz"]
@@ -1259,7 +1261,23 @@ class _FaceBuilder:
             back = faceeval.values(face, uv[ok])
             far = np.linalg.norm(back - pts[ok], axis=1) > 10 * self.tol
             uv[np.flatnonzero(ok)[far]] = np.nan
-        for k in np.flatnonzero(~np.isfinite(uv).all(axis=1)):
+        missing = np.flatnonzero(~np.isfinite(uv).all(axis=1))
+        if len(missing) and loops:
+            # the boundary nodes' own (u, v) on their p-curves, checked all at once (a
+            # projection costs about a millisecond on a B-spline surface: 14 of a
+            # crankshaft's 220 s profiled)
+            on_loop = {}
+            for lp in loops:
+                for i, p in zip(lp.ids().tolist(), lp.uv()):
+                    on_loop.setdefault(i, p)
+            have = np.array([int(pts_ids[k]) in on_loop for k in missing], bool)
+            if have.any():
+                cand = np.array([on_loop[int(pts_ids[k])] for k in missing[have]], float).reshape(-1, 2)
+                back = faceeval.values(face, cand)
+                close = np.linalg.norm(back - pts[missing[have]], axis=1) <= 10 * self.tol
+                uv[missing[have][close]] = cand[close]
+            missing = np.flatnonzero(~np.isfinite(uv).all(axis=1))
+        for k in missing:
             uv[k] = s.parameter(FreeCAD.Vector(*pts[k]))
         u0, u1, v0, v1 = face.ParameterRange
         if s.isUPeriodic():
