@@ -25,5 +25,5 @@ bench: deps
 	$(PY) bench/scaling.py --out bench
 	$(PY) bench/seed_reproduction.py --out bench
 	$(PY) bench/indentation.py --out bench
-	$(PY) bench/patch_totals.py --out bench --before 7ad94a1 --before-json bench/patch_totals_before.json
+	$(PY) bench/patch_totals.py --out bench --before-json bench/patch_totals_before.json
 	$(PY) bench/results.py --out bench

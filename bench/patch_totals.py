@@ -166,7 +166,8 @@ def main(argv=None):
                     help="the converter to measure (default: this checkout's)")
     ap.add_argument("--timeout", type=float, default=300.0)
     ap.add_argument("--gmsh-peer", action="store_true",
-                    help="also mesh each file with gmsh 4.8 at order 2 (bench/gmsh_peer.py)")
+                    help="also mesh each file with gmsh 4.8 at order 2 (bench/gmsh_peer.py); "
+                         "without it, the --before-json run's gmsh figures are shown, if any")
     ap.add_argument("files", nargs="*")
     args = ap.parse_args(argv)
     files = args.files or inputs()
@@ -177,10 +178,13 @@ def main(argv=None):
         print("after ", after[-1], flush=True)
         _write(args.out, after, None, args.before)       # (what is measured so far)
     before = None
+    saved_peers = None
     if args.before_json:
         with open(args.before_json) as fh:
             saved = json.load(fh)
         before, args.before = saved["after"], args.before or saved.get("rev")
+        # (gmsh's meshes do not depend on our revision: an earlier run's serve)
+        saved_peers = saved.get("gmsh_peer")
     elif args.before:
         tree = worktree(args.before)
         try:
@@ -190,7 +194,7 @@ def main(argv=None):
                 print("before", before[-1], flush=True)
         finally:
             subprocess.run(["git", "-C", ROOT, "worktree", "remove", "--force", tree], capture_output=True)
-    peers = None
+    peers = saved_peers
     if args.gmsh_peer:
         peers = {}
         for f in files:
