@@ -816,8 +816,11 @@ class _Plan:
         (sizing.has_rule_metric), else None."""
         from NagataWB.meshing import sizing
         info = self.infos[fi - 1]
+        # (not at cusp corners, where errors fall only linearly with the size and the
+        # whole face's refinement met the tolerance that local refinement did not: a cone
+        # of models.chamfered_hex_nut stayed at 0.197 deg after five passes)
         if fi not in self.unstructured or info.surface is None or info.kind == "plane" \
-                or fi in self.swept:
+                or fi in self.swept or fi in self.cusps:
             return None
         steps = {k: v / self.refinement[fi] for k, v in sizing.face_steps(info, self.sizings[fi]).items()}
         return steps if sizing.has_rule_metric(self.faces[fi - 1], info, steps) else None

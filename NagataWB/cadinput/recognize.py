@@ -558,8 +558,12 @@ def _numpy_samples(face, u, v):
         return None, None
     x, xu, xv = ev.evaluate(u, v, 1)[:3]
     n = np.cross(xu, xv)
+    length = np.linalg.norm(n, axis=1)
+    # no normal where the parametrisation degenerates (a pole: FreeCAD's normalAt
+    # raises there; the rounding noise of a zero cross product points anywhere)
+    scale = np.maximum(np.linalg.norm(xu, axis=1), np.linalg.norm(xv, axis=1)) ** 2
     with np.errstate(invalid="ignore", divide="ignore"):
-        n = n / np.linalg.norm(n, axis=1, keepdims=True)
+        n = np.where((length > 1e-8 * scale)[:, None], n / length[:, None], np.nan)
     return x, (-n if face.Orientation == "Reversed" else n)
 
 
