@@ -25,5 +25,6 @@ bench: deps
 	$(PY) bench/scaling.py --out bench
 	$(PY) bench/seed_reproduction.py --out bench
 	$(PY) bench/indentation.py --out bench
+	$(PY) bench/bending.py --out bench --jobs 2
 	$(PY) bench/patch_totals.py --out bench --before-json bench/patch_totals_before.json
 	$(PY) bench/results.py --out bench

@@ -432,13 +432,14 @@ def plot(doc, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 2, figsize=(12, 4.8))
-    colours = {2: "tab:red", 3: "tab:orange", 4: "tab:green"}
-    for k, r in enumerate(doc["runs"]):
-        style = {"nagata": "-", "flat": "--", "reference": "-"}[r["tool"]]
-        col = colours.get(r["per90"], "k" if k % 2 == 0 else "tab:blue")
-        if r["tool"] == "reference":
-            col = "k" if r["per90"] == REFERENCE_PER90 else "tab:blue"
-        axes[0].plot(r["stroke_mm"], r["sheet_force_N"], style, color=col, lw=1, label=label(r))
+    # colour: the tool's elements per 90 deg; line: solid fine sheet, dotted coarse sheet,
+    # dashed flat facets, dash-dot a set-up variant
+    colours = {2: "tab:red", 3: "tab:orange", 4: "tab:green", REFERENCE_PER90: "k", REFERENCE_CHECK: "tab:blue"}
+    for r in doc["runs"]:
+        style = "-." if r.get("variant") else ("--" if r["tool"] == "flat" else ("-" if r["sheet"] == "fine" else ":"))
+        col = "tab:purple" if r.get("variant") else colours.get(r["per90"], "tab:gray")
+        lw = 1.0 if r["sheet"] == "fine" or r["tool"] == "flat" else 0.8
+        axes[0].plot(r["stroke_mm"], r["sheet_force_N"], style, color=col, lw=lw, label=label(r))
         # the loaded profile faint, the sprung-back one full
         for prof, alpha in ((r["profile_before"], 0.35), (r["profile_after"], 1.0)):
             p = np.asarray(prof)
@@ -514,7 +515,7 @@ def markdown(doc):
         for f in failed:
             L.append("| %s | %d | - | ccx failed at %.1f mm of the %g mm stroke: %s |  |  |  |  |  |  |  |" % (
                 f["tool"], f["per90"], f.get("stroke_reached_mm", float("nan")), STROKE,
-                f["error"].split("|")[-1].strip()[-80:]))
+                _failure(f["error"])))
     ref = _reference(doc)
     other = [r for r in doc["runs"] if r.get("variant")]
     if other:
@@ -541,9 +542,21 @@ def markdown(doc):
                 v = [r[key] for r in nag]
                 L.append("Spread of the Nagata models' %s: %.2f %% of the reference's." % (
                     key.replace("_deg", "").replace("_", " "), 100 * (max(v) - min(v)) / ref[key]))
+    if doc.get("notes"):
+        # (hand-written remarks on this run, kept in bending.json)
+        L += [""] + ["- " + n for n in doc["notes"]]
     L += ["", "Total %.0f s wall (%s run; the machine is shared, ccx ran niced with one thread, %d at a time)." % (
         doc["seconds"], "quick" if doc["quick"] else "full", doc.get("jobs", 1))]
     return "\n".join(L) + "\n"
+
+
+def _failure(error):
+    """The ccx message of a failed run: its *ERROR line, else its exit status."""
+    m = re.search(r"\*ERROR:?\s*([^|]*)", error)
+    if m:
+        return m.group(1).strip()
+    m = re.search(r"\(exit (-?\d+)\)", error)
+    return "stopped, exit %s" % m.group(1) if m else error[-80:]
 
 
 def _stroke_reached(sta):
@@ -657,7 +670,9 @@ def main(argv=None):
         json.dump(doc, fh, indent=1)
     print("bending: %.0f s, %s" % (doc["seconds"], os.path.join(args.out, "bending.csv")), flush=True)
     _write_reports(doc, args.out)
-    return 1 if doc.get("failed") else 0
+    # a flat tool that ccx cannot take to the end of the stroke is a result (reported with the
+    # stroke it reached); a Nagata or reference run that fails is an error
+    return 1 if any(f["tool"] != "flat" for f in doc.get("failed", [])) else 0
 
 
 def _write_reports(doc, out):
