@@ -536,18 +536,75 @@ def markdown(doc):
                  "(%+.1f %%)." % (ref["per90"], ref["angle_before_deg"],
                                   100 * (ref["angle_before_deg"] / SEED["angle_before_deg"] - 1),
                                   ref["angle_after_deg"], 100 * (ref["angle_after_deg"] / SEED["angle_after_deg"] - 1)))
-        nag = [r for r in _main_runs(doc) if r["tool"] in ("nagata", "reference")]
-        if len(nag) > 1:
-            for key in ("angle_before_deg", "angle_after_deg"):
-                v = [r[key] for r in nag]
-                L.append("Spread of the Nagata models' %s: %.2f %% of the reference's." % (
-                    key.replace("_deg", "").replace("_", " "), 100 * (max(v) - min(v)) / ref[key]))
+    hill = [r for r in doc["runs"] if r.get("variant") == "hill_plane_strain"]
+    if ref and hill:
+        L.append("With K scaled by %.4f, so that von Mises's plane-strain flow stress is Hill'48's with the seed's "
+                 "coefficients (rolling direction along the sheet's length, assumed), the reference tool's angle after "
+                 "springback is %.2f° (%+.1f %% against the seed; before: %.2f°): the yield criterion accounts for most "
+                 "of the difference." % (HILL_PLANE_STRAIN, hill[0]["angle_after_deg"],
+                                         100 * (hill[0]["angle_after_deg"] / SEED["angle_after_deg"] - 1),
+                                         hill[0]["angle_before_deg"]))
+    for key in doc["sheets"]:
+        for f in [r for r in _main_runs(doc, key) if r["tool"] == "flat"]:
+            twin = [r for r in _main_runs(doc, key) if r["tool"] == "nagata" and r["per90"] == f["per90"]]
+            if twin:
+                t = twin[0]
+                L.append("Flat facets on the nodes of the %d-per-90° tool (%s sheet): %+.2f° before and %+.2f° after "
+                         "springback against the Nagata tool on the same nodes; springback %.2f° against %.2f°." % (
+                             f["per90"], key, f["angle_before_deg"] - t["angle_before_deg"],
+                             f["angle_after_deg"] - t["angle_after_deg"],
+                             f["angle_after_deg"] - f["angle_before_deg"], t["angle_after_deg"] - t["angle_before_deg"]))
+    L += ["", "Beside the seed:", "",
+          "| | seed (DD3IMP) | here (CalculiX %s) |" % doc["ccx"], "|---|---|---|",
+          "| opening angle before springback ° | %.1f | %s |" % (
+              SEED["angle_before_deg"], "%.2f (reference tool)" % ref["angle_before_deg"] if ref else "-"),
+          "| opening angle after springback ° | %.1f | %s%s |" % (
+              SEED["angle_after_deg"], "%.2f (reference tool)" % ref["angle_after_deg"] if ref else "-",
+              "; %.2f with K scaled to Hill'48's plane-strain flow stress" % hill[0]["angle_after_deg"] if hill else ""),
+          "| spread of the tool models | < %.1f %% | %s |" % (
+              SEED["spread_percent"], "; ".join("%s %.1f %%" % (k.split("_")[1], v) for k, v in _spread(doc).items())),
+          "| mesh 3 (4 per 90°) against the exact / reference tool | same angle | %s |" % _mesh3(doc),
+          "| model | quarter (width and length symmetry), 3D | half span, plane-strain slice one element wide |",
+          "| sheet elements | 10980 8-node hexahedra (formulation not stated in the seed) | C3D8I (incompatible modes), "
+          "0.5 mm x 4 layers (fine) or 1 mm x 3 (coarse) |",
+          "| yield criterion | Hill'48 (F 0.25397, G 0.39683, H 0.60318, N 1.68946) | von Mises |",
+          "| hardening | Swift, same K, eps0, n | Swift as a 40-point *PLASTIC table |",
+          "| contact | DD3IMP's (method not stated in the seed), Coulomb 0.1482 | node-to-surface penalty %g MPa/mm, Coulomb "
+          "0.1482 with stick slope %g MPa/mm |" % (o["penalty"], o["stick_slope"]),
+          "| reference tool | GV: CAD Bezier surfaces up to degree 6 | Nagata, %d per 90° (a finer one, %d, moves "
+          "the angle after springback by %s°) |" % (REFERENCE_PER90, REFERENCE_CHECK, _check(doc)),
+          "| springback | how the tools let go is not stated | tools retreat 10 mm, then contact removed |"]
     if doc.get("notes"):
         # (hand-written remarks on this run, kept in bending.json)
         L += [""] + ["- " + n for n in doc["notes"]]
     L += ["", "Total %.0f s wall (%s run; the machine is shared, ccx ran niced with one thread, %d at a time)." % (
         doc["seconds"], "quick" if doc["quick"] else "full", doc.get("jobs", 1))]
     return "\n".join(L) + "\n"
+
+
+def _spread(doc):
+    """(max - min) / reference of the Nagata models' angles (main sheet), percent."""
+    ref = _reference(doc)
+    nag = [r for r in _main_runs(doc) if r["tool"] in ("nagata", "reference")]
+    if not ref or len(nag) < 2:
+        return {}
+    return {k: 100 * (max(r[k] for r in nag) - min(r[k] for r in nag)) / ref[k]
+            for k in ("angle_before_deg", "angle_after_deg")}
+
+
+def _mesh3(doc):
+    ref = _reference(doc)
+    m3 = [r for r in _main_runs(doc) if r["tool"] == "nagata" and r["per90"] == 4]
+    if not ref or not m3:
+        return "-"
+    return "%+.2f° before, %+.2f° after springback" % (m3[0]["angle_before_deg"] - ref["angle_before_deg"],
+                                                        m3[0]["angle_after_deg"] - ref["angle_after_deg"])
+
+
+def _check(doc):
+    ref = _reference(doc)
+    c = [r for r in _main_runs(doc) if r["tool"] == "reference" and r["per90"] == REFERENCE_CHECK]
+    return "%+.2f" % (c[0]["angle_after_deg"] - ref["angle_after_deg"]) if ref and c else "-"
 
 
 def _failure(error):

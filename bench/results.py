@@ -1,11 +1,11 @@
 # SPDX-License-Identifier: LGPL-2.1-or-later
-"""bench/RESULTS.md from the JSON the three benchmark scripts wrote.
+"""bench/RESULTS.md from the JSON the benchmark scripts wrote.
 
     /usr/bin/python3 bench/results.py [--out bench]
 
 Reads OUT/compare.json, OUT/scaling.json and OUT/seed_reproduction.json (any missing one
-is reported as not run) and the tables the scripts wrote (RESULTS_*.md); states per
-sample tool which of the issue's targets are met, with the numbers.
+is reported as not run) and the tables the scripts wrote (RESULTS_*.md, bending.md);
+states per sample tool which of the issue's targets are met, with the numbers.
 """
 import argparse
 import json
@@ -195,6 +195,11 @@ def main(argv=None):
         # per-face mesher and graded planes)
         parts.append("\n## 4. Patches at the defaults, before and after\n")
         parts.append(_read(args.out, "RESULTS_patches.md").split("\n", 1)[1])
+    if os.path.exists(os.path.join(args.out, "bending.md")):
+        # (bench/bending.py: the seed's springback result in CalculiX with our tools)
+        parts.append("\n## 5. NUMISHEET 2002 cylindrical bending and springback in CalculiX\n\n"
+                     "Plot: bending.png; data: bending.csv, bending_force.csv, bending.json.\n\n")
+        parts.append(_read(args.out, "bending.md"))
     with open(os.path.join(args.out, "RESULTS.md"), "w") as fh:
         fh.write("\n".join(p.rstrip("\n") + "\n" for p in parts))
     return 0
