@@ -633,8 +633,8 @@ def _ccx_opts(args):
             "tool_thickness": args.thickness, "timeout": args.timeout, "contact": args.contact, "release": args.release,
             # ccx's relaxed residual (2 % of the mean force, which it accepts itself after 8
             # iterations) from the first iteration, the displacement-correction test off:
-            # as in indentation.py; the flat facets stopped at 58 to 82 % of the stroke
-            # without it (slave nodes chattering over the facet edges)
+            # as in indentation.py; without it the flat mesh-3 tool stopped at 64 to 82 % of
+            # the stroke in trials on both sheets (with it, it finishes on the coarse one)
             "controls": None if args.strict else "*CONTROLS, PARAMETERS=FIELD\n0.02, 1.0\n"}
 
 
