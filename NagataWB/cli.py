@@ -100,8 +100,9 @@ def build_parser():
                    help="time limit of one meshing run in seconds (default 600)")
     c.add_argument("--time-limit", type=_optional_positive, default=pipeline.DEFAULT_TIME_LIMIT, metavar="S",
                    help="start no refinement pass that would end more than S seconds after the "
-                        "input's start, and measure no face after S seconds (reported failed, "
-                        "not verified); the faces still missing are reported (exit 1) "
+                        "input's start, and measure no face of a refinement pass after S seconds "
+                        "(reported failed, not verified; the first pass is measured whole); the "
+                        "faces still missing are reported (exit 1) "
                         "(default %g; 'off': refine up to the pass limit)" % pipeline.DEFAULT_TIME_LIMIT)
     c.add_argument("--jobs", type=int, default=1, metavar="N", help="convert N files in parallel")
     c.add_argument("--force", action="store_true", help="overwrite existing outputs")

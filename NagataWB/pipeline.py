@@ -1260,9 +1260,11 @@ class _Plan:
             t_face = time.perf_counter()
             if self.measured_key.get(fi) == key:
                 maxima = self.measured[fi]      # the same patches as last pass: same errors
-            elif self.deadline is not None and t_face > self.deadline:
-                # the time limit has run out: reported failed, not verified (a first pass
-                # alone ran past 300 s on a loaded machine, gmsh's wing_fuselage.step)
+            elif self.deadline is not None and self.passes > 0 and t_face > self.deadline:
+                # the time limit has run out in a refinement pass: reported failed, not
+                # verified.  The first pass is measured whole whatever the time: at a
+                # 100 s limit a 1 018-face part (pythonocc's 11752.stp) was still
+                # meshing it at 100 s, and every face came out failed, unmeasured
                 self.unverified.add(fi)
                 self.measured[fi], self.measured_key[fi] = {}, None
                 failing[fi] = math.inf

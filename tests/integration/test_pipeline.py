@@ -249,8 +249,8 @@ def test_progress_names_every_face_verified_and_never_runs_back():
 def test_time_limit_stops_refinement_and_reports_the_faces_that_miss():
     """gmsh_t20_data.step needs several refinement passes at the defaults: with a time
     limit the first pass already overruns, no second pass starts, the first pass's
-    faces that miss are reported failed (exit 1) and the report says why it stopped;
-    the faces the time left unmeasured are failed, not verified."""
+    faces that miss are reported failed (exit 1) and the report says why it stopped.
+    The first pass is measured whole all the same: every face has its measure."""
     path = os.path.join(SHARED_CAD, "gmsh_t20_data.step")
     result = pipeline.convert(path, pipeline.Options(time_limit=1e-3))
     tot = result.report["totals"]
@@ -259,9 +259,12 @@ def test_time_limit_stops_refinement_and_reports_the_faces_that_miss():
     assert result.exit_code == 1 and tot["faces_failed"] >= 1
     missing = [f for f in result.report["faces"] if f["status"] == "failed"]
     assert missing and all(f["patches"] > 0 for f in missing)
-    # the limit ran out before any face was measured: none is reported ok unmeasured
-    assert all(f["status"] == "failed" and f["reason"].startswith("not verified: the time limit")
-               and f["measured"] == {} for f in result.report["faces"])
+    # (a 1 018-face part still meshing its first pass at the limit came out all failed,
+    # unmeasured, while the first pass's verification too stopped at the limit)
+    assert all(f["measured"] for f in result.report["faces"])
+    assert not any(f.get("reason", "").startswith("not verified") for f in result.report["faces"])
+    assert all(f["status"] == "ok" or "time limit" in f["reason"] or f.get("boundary_offset") is not None
+               for f in result.report["faces"])
     from NagataWB import report
     assert "Refinement stopped: time limit" in report.to_markdown(result.report)
 
