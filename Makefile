@@ -27,4 +27,5 @@ bench: deps
 	$(PY) bench/indentation.py --out bench
 	$(PY) bench/bending.py --out bench --jobs 2
 	$(PY) bench/patch_totals.py --out bench --before-json bench/patch_totals_before.json
+	$(PY) bench/uv_grid_sweep.py --out bench
 	$(PY) bench/results.py --out bench

@@ -200,6 +200,10 @@ def main(argv=None):
         parts.append("\n## 5. NUMISHEET 2002 cylindrical bending and springback in CalculiX\n\n"
                      "Plot: bending.png; data: bending.csv, bending_force.csv, bending.json.\n\n")
         parts.append(_read(args.out, "bending.md"))
+    if os.path.exists(os.path.join(args.out, "uv_grid_sweep.md")):
+        # (bench/uv_grid_sweep.py: free-form faces against their best uniform (u, v) grid)
+        parts.append("\n## 6. Free-form faces against their best uniform (u, v) grid\n")
+        parts.append(_read(args.out, "uv_grid_sweep.md").split("\n", 1)[1])
     with open(os.path.join(args.out, "RESULTS.md"), "w") as fh:
         fh.write("\n".join(p.rstrip("\n") + "\n" for p in parts))
     return 0
