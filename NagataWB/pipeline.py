@@ -832,19 +832,18 @@ class _Plan:
         # 0.34 deg: triangles unless quads are forced, as on every free curved face)
         return self.options.elements == "quad"
 
-    def _metric_plan(self, fi, steps=None, quads=None):
+    def _metric_plan(self, fi, steps=None):
         """The plan of a curved face of any outline meshed by its rule: in its own (u, v)
         scaled by the rule (sizing.rule_metric; steps: other steps than the rule's), the
-        interior graded up to the rule's size from its boundary's spacing (quads: whether
-        recombined, else _metric_quads); None where the
-        face has no such metric (planes, free-form faces, B-splines recognised as
-        canonical surfaces)."""
+        interior graded up to the rule's size from its boundary's spacing, refined where
+        refine_locally asked; None where the face has no such metric (planes, free-form
+        faces, B-splines recognised as canonical surfaces)."""
         from NagataWB.meshing import sizing
         steps = steps or self._metric_steps(fi)
         if steps is None:
             return None
         su, sv, length = sizing.rule_metric(self.faces[fi - 1], self.infos[fi - 1], steps)
-        quads = self._metric_quads(fi) if quads is None else quads
+        quads = self._metric_quads(fi)
         if not quads:
             length *= METRIC_TRI_SIZE
         plan = {"quads": quads, "structured": False, "size": length,
