@@ -519,8 +519,9 @@ FIT_CHECK_GRID = 32
 def fit_deviation(face, info, n=FIT_CHECK_GRID):
     """(largest distance, largest normal angle in degrees, largest distance relative to
     the local radius) of a fitted face's own surface from its fit, on an n x n grid of its
-    parameter box borders included: recognition's samples are cell centres, and a
-    fusee B-spline recognised as a torus lay 0.196 deg off it between them."""
+    parameter box borders included: recognition's samples are cell centres only (a fit
+    may hold there and not between them or at the borders; the fusee's fitted faces
+    are all exact to about 1e-10 deg)."""
     u0, u1, v0, v1 = face.ParameterRange
     U, V = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
     P, N = _numpy_samples(face, U.ravel(), V.ravel())

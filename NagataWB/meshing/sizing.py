@@ -194,19 +194,23 @@ def triangle_steps(info, steps):
     native = _NATIVE[info.kind]
     ext = info.extents
     across = min(steps[native[2]], ext.get("length", ext.get("slant_length", math.inf)))
-    radius = ext["radius"] if info.kind == "cylinder" else max(ext["radius_max"], 1e-300)
     out = dict(steps)
-    out[native[1]] = min(out[native[1]], across / TRIANGLE_MIN_ASPECT / radius)
+    out[native[1]] = min(out[native[1]], across / TRIANGLE_MIN_ASPECT / _circle_radius(info))
     return out
+
+
+def _circle_radius(info):
+    """The radius of the circles the rule's circle law sizes (a cone's largest)."""
+    ext = info.extents
+    if info.kind == "torus":
+        return ext["minor_radius"]
+    return ext["radius"] if info.kind == "cylinder" else max(ext["radius_max"], 1e-300)
 
 
 def _metric_length(info, steps):
     """The rule's element length across the circle law's direction (see rule_metric)."""
-    ext = info.extents
-    if info.kind == "torus":
-        return ext["minor_radius"] * steps["poloidal"]
-    radius = ext["radius"] if info.kind == "cylinder" else max(ext["radius_max"], 1e-300)
-    return radius * steps["circumferential"]
+    step = steps["poloidal"] if info.kind == "torus" else steps["circumferential"]
+    return _circle_radius(info) * step
 
 
 def metric_span(info, steps, points):
