@@ -150,6 +150,7 @@ def convert(source, options=None, name=None):
     refinement_stopped = None
     last_seconds = last_estimate = None
     refinement_run = None      # plan.refinement of the last pass run (reported if the next stops)
+    fold_pass = False          # a pass past the time limit, for folded faces only
     for refine_pass in range(options.refine_passes + 1):
         pass_start = time.perf_counter()
         kept = (dict(plan.estimates), dict(plan.count_sources))
@@ -164,14 +165,25 @@ def convert(source, options=None, name=None):
             plan.keep_last_pass(kept, refinement_run)
             break
         estimate = sum(plan.estimates.values())
-        if model is not None and options.time_limit is not None:
+        if model is not None and options.time_limit is not None and not fold_pass:
             # the pass takes about as long as the last one, times the growth of the
             # patches it plans (fusee's third pass planned 7 times the second's)
             foreseen = last_seconds * max(1.0, estimate / max(last_estimate, 1))
             if pass_start - t_start + foreseen > options.time_limit:
                 refinement_stopped = _time_limit_stop(refine_pass + 1, options)
-                plan.keep_last_pass(kept, refinement_run)
-                break
+                refold = plan.last_refined & plan.folded()
+                if not refold:
+                    plan.keep_last_pass(kept, refinement_run)
+                    break
+                # a fold is no surface to write: the pass runs all the same, for the
+                # folded faces alone (the others back to their last plans, their meshes
+                # and measures kept).  At a 100 s limit gmsh_wrenchnut.stp's four
+                # B-spline planes kept their first pass's folded grids (180 deg)
+                plan.undo_refine(plan.last_refined - refold)
+                fold_pass = True
+                refinement_stopped += "; pass %d re-meshed only the folded faces %s" % (
+                    refine_pass + 1, ", ".join(str(face_map[fi - 1]) for fi in sorted(refold)))
+                face_plans, edge_counts = plan.mesh_plan()
         last_estimate = estimate
         # each pass takes half of what is left of the bar, so it never runs backwards
         lo, hi = 1.0 - 0.9 * 0.5 ** refine_pass, 1.0 - 0.9 * 0.5 ** (refine_pass + 1)
@@ -182,7 +194,8 @@ def convert(source, options=None, name=None):
         # a refinement pass still meshing at the time limit is stopped, the last pass kept
         # (foreseen from the last pass, gmsh_SampleCrankshaft4A.stp's third pass meshed
         # for 75 s against 19 s for the second: over 330 s in all, on a loaded machine)
-        plan.mesh_deadline = plan.deadline if model is not None else None
+        plan.mesh_deadline = plan.deadline if model is not None and not fold_pass else None
+        plan.measure_all = fold_pass
         try:
             mesh = plan.mesh(face_plans, edge_counts)
             lost = plan.lost_faces(mesh)
@@ -211,7 +224,7 @@ def convert(source, options=None, name=None):
             options, "%s: verifying face %d of %d (pass %d)" % (name, k, n, refine_pass + 1),
             lo + (0.5 + 0.5 * (k - 1) / n) * (hi - lo)))
         timer.lap("verify")
-        if not failing or refine_pass == options.refine_passes:
+        if not failing or refine_pass == options.refine_passes or fold_pass:
             break
         now = time.perf_counter()
         last_seconds = now - pass_start
@@ -219,7 +232,20 @@ def convert(source, options=None, name=None):
             # the next pass takes at least about as long as this one: started only if it
             # can end in time (checked again with its planned patches, above)
             refinement_stopped = _time_limit_stop(refine_pass + 2, options)
-            break
+            folded_now = plan.folded() - plan.fallbacks - plan.frozen
+            refold = {fi: r for fi, r in failing.items() if fi in folded_now}
+            if not refold:
+                break
+            # a fold is no surface to write: one more pass all the same, for the folded
+            # faces alone (meshed freely; the others keep their meshes and measures).
+            # At a 100 s limit gmsh_wrenchnut.stp's four B-spline planes kept their
+            # first pass's folded grids (180 deg), their patches 1 % over their area
+            fold_pass = True
+            refinement_stopped += ("; pass %d re-meshed only the folded faces %s" % (
+                refine_pass + 2, ", ".join(str(face_map[fi - 1]) for fi in sorted(refold))))
+            refinement_run = dict(plan.refinement)
+            plan.refine(refold)
+            continue
         refinement_run = dict(plan.refinement)
         plan.refine(failing)
     # patches of faces measured folded that fold because of their curves get straighter
@@ -451,6 +477,8 @@ class _Plan:
         self.count_sources, self.estimates, self.own_requests = {}, {}, {}
         self.mesh_failed = {}    # face -> why no mesher route could mesh it
         self.deadline = None     # perf_counter time past which no face is measured
+        self.measure_all = False  # measure every face whatever the time (a fold pass)
+        self.last_refined = set()  # the faces the last refine() changed
         self.patch_measures = {}  # face -> {kind: PatchErrors} of its last measure
         self.unverified = set()  # faces whose patches were not measured (the time ran out)
         self.history = {}        # face -> worst tolerance ratio of each pass
@@ -1035,11 +1063,22 @@ class _Plan:
     def restore_lost(self, lost):
         """Faces of `lost` back to the plan of the last pass (which meshed them), not
         refined further; the rest keeps this pass's refinement."""
+        self.undo_refine(lost)
+        self.frozen |= set(lost)
+        self.restored |= set(lost)
+
+    def undo_refine(self, faces):
+        """Faces back to their plan before the last refine() (their meshes of the last
+        pass are taken again, if their boundaries are unchanged)."""
         snap = self.before_refine
-        for fi in lost:
+        for fi in faces:
             self.refinement[fi] = snap["refinement"][fi]
             if fi in self.size_maps:
                 self.size_maps[fi] = snap["size_maps"][fi]
+            if fi in snap["metric_maps"]:
+                self.metric_maps[fi] = snap["metric_maps"][fi]
+            else:
+                self.metric_maps.pop(fi, None)
             for ei in set(self.face_edges[fi]):
                 if ei in snap["count_floor"]:
                     self.count_floor[ei] = snap["count_floor"][ei]
@@ -1048,8 +1087,6 @@ class _Plan:
             for kept, now in ((snap["unstructured"], self.unstructured), (snap["fallbacks"], self.fallbacks)):
                 if fi not in kept:
                     now.discard(fi)
-            self.frozen.add(fi)
-        self.restored |= set(lost)
 
     def mesh(self, face_plans, edge_counts):
         from NagataWB.meshing import mesher
@@ -1259,7 +1296,8 @@ class _Plan:
             t_face = time.perf_counter()
             if self.measured_key.get(fi) == key:
                 maxima = self.measured[fi]      # the same patches as last pass: same errors
-            elif self.deadline is not None and self.passes > 0 and t_face > self.deadline:
+            elif self.deadline is not None and self.passes > 0 and not self.measure_all \
+                    and t_face > self.deadline:
                 # the time limit has run out in a refinement pass: reported failed, not
                 # verified.  The first pass is measured whole whatever the time: at a
                 # 100 s limit a 1 018-face part (pythonocc's 11752.stp) was still
@@ -1368,7 +1406,9 @@ class _Plan:
         from NagataWB.meshing import sizing
         self.passes += 1
         # (what restore_lost goes back to for a face the next pass cannot mesh)
+        self.last_refined = set(failing)
         self.before_refine = {"refinement": dict(self.refinement), "size_maps": dict(self.size_maps),
+                              "metric_maps": dict(self.metric_maps),
                               "count_floor": dict(self.count_floor),
                               "unstructured": set(self.unstructured), "fallbacks": set(self.fallbacks)}
         for fi, ratio in failing.items():
