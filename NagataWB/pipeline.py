@@ -232,20 +232,10 @@ def convert(source, options=None, name=None):
             # the next pass takes at least about as long as this one: started only if it
             # can end in time (checked again with its planned patches, above)
             refinement_stopped = _time_limit_stop(refine_pass + 2, options)
-            folded_now = plan.folded() - plan.fallbacks - plan.frozen
-            refold = {fi: r for fi, r in failing.items() if fi in folded_now}
-            if not refold:
+            if not set(failing) & plan.folded():
                 break
-            # a fold is no surface to write: one more pass all the same, for the folded
-            # faces alone (meshed freely; the others keep their meshes and measures).
-            # At a 100 s limit gmsh_wrenchnut.stp's four B-spline planes kept their
-            # first pass's folded grids (180 deg), their patches 1 % over their area
-            fold_pass = True
-            refinement_stopped += ("; pass %d re-meshed only the folded faces %s" % (
-                refine_pass + 2, ", ".join(str(face_map[fi - 1]) for fi in sorted(refold))))
-            refinement_run = dict(plan.refinement)
-            plan.refine(refold)
-            continue
+            # (folded faces: refined all the same; the next pass's time check above
+            # runs it for them alone)
         refinement_run = dict(plan.refinement)
         plan.refine(failing)
     # patches of faces measured folded that fold because of their curves get straighter

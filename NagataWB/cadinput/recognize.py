@@ -87,27 +87,26 @@ def _grid_samples(face, n=GRID):
     us = u0 + (np.arange(n) + 0.5) / n * (u1 - u0)
     vs = v0 + (np.arange(n) + 0.5) / n * (v1 - v0)
     U, V = np.meshgrid(us, vs, indexing="ij")
-    P, N = _numpy_samples(face, U.ravel(), V.ravel())
-    if P is not None:
-        # (B-splines and revolutions in numpy: FreeCAD's valueAt and normalAt were 4 of
-        # the fusee's 13 s of recognition)
-        good = np.all(np.isfinite(N), axis=1) & (np.abs(np.linalg.norm(N, axis=1) - 1.0) <= 1e-6)
-        return np.column_stack([U.ravel(), V.ravel()])[good], P[good], N[good]
-    uv, pts, nrm = [], [], []
-    for u in us:
-        for v in vs:
+    return _face_samples(face, U.ravel(), V.ravel())
+
+
+def _face_samples(face, u, v):
+    """(uv, points, oriented unit normals) of a face at the parameters (u, v) where its
+    normal is defined: by numpy for B-splines and revolutions (FreeCAD's valueAt and
+    normalAt point by point were 4 of the fusee's 13 s of recognition), else FreeCAD."""
+    P, N = _numpy_samples(face, u, v)
+    if P is None:
+        pts, nrm = [], []
+        for a, b in zip(u, v):
             try:
-                p = face.valueAt(u, v)
-                q = face.normalAt(u, v)
-            except Exception:  # singular point of the parametrisation
-                continue
-            q = _vec(q)
-            if not np.all(np.isfinite(q)) or abs(np.linalg.norm(q) - 1.0) > 1e-6:
-                continue
-            uv.append((u, v))
-            pts.append(_vec(p))
+                p, q = _vec(face.valueAt(a, b)), _vec(face.normalAt(a, b))
+            except Exception:  # singular point of the parametrisation: no normal
+                p = q = np.full(3, np.nan)
+            pts.append(p)
             nrm.append(q)
-    return np.array(uv).reshape(-1, 2), np.array(pts).reshape(-1, 3), np.array(nrm).reshape(-1, 3)
+        P, N = np.array(pts).reshape(-1, 3), np.array(nrm).reshape(-1, 3)
+    good = np.all(np.isfinite(N), axis=1) & (np.abs(np.linalg.norm(N, axis=1) - 1.0) <= 1e-6)
+    return np.column_stack([u, v])[good], P[good], N[good]
 
 
 def _boundary_points(face):
@@ -524,19 +523,7 @@ def fit_deviation(face, info, n=FIT_CHECK_GRID):
     are all exact to about 1e-10 deg)."""
     u0, u1, v0, v1 = face.ParameterRange
     U, V = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
-    P, N = _numpy_samples(face, U.ravel(), V.ravel())
-    if P is None:
-        pts, nrm = [], []
-        for u, v in zip(U.ravel(), V.ravel()):
-            try:
-                p, q = face.valueAt(u, v), face.normalAt(u, v)
-            except Exception:      # singular point of the parametrisation
-                continue
-            pts.append(_vec(p))
-            nrm.append(_vec(q))
-        P, N = np.array(pts).reshape(-1, 3), np.array(nrm).reshape(-1, 3)
-    good = np.all(np.isfinite(N), axis=1) & (np.abs(np.linalg.norm(N, axis=1) - 1.0) <= 1e-6)
-    P, N = P[good], N[good]
+    _, P, N = _face_samples(face, U.ravel(), V.ravel())
     if not len(P):
         return 0.0, 0.0, 0.0
     d = np.abs(info.surface.signed_distance(P))
