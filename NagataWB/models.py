@@ -589,6 +589,21 @@ def trimmed_bspline(size=50.0, bump=0.06, radius=18.0):
     return _checked(sheet.common(drum).Faces[0], "trimmed_bspline")
 
 
+def tapered_trough(length=80.0, width=20.0, depth=6.0, taper=0.5, points=9):
+    """A free-form face curved across and nearly straight along: a B-spline trough
+    (heights depth (1 - (2 y / width - 1)^2) grown by `taper` along its length), which no
+    canonical surface fits and no sweep makes (its section changes along it).  Its
+    curvature asks for short elements across it and long ones along it."""
+    V, Part = _fc()
+    n = int(points)
+    grid = [[V(length * i / (n - 1), width * j / (n - 1),
+               depth * (1.0 + taper * i / (n - 1)) * (1.0 - (2.0 * j / (n - 1) - 1.0) ** 2))
+             for j in range(n)] for i in range(n)]
+    surface = Part.BSplineSurface()
+    surface.interpolate(grid)
+    return _checked(Part.Face(surface), "tapered_trough")
+
+
 def nurbs_cylinder(radius=5.0, height=12.0):
     """A cylinder whose side is stored as a B-spline (toNurbs): recognised by fitting."""
     _, Part = _fc()

@@ -505,6 +505,9 @@ class _Plan:
                           and fi not in self.left_out}
         self.unstructured |= set(self.size_maps)
         self.patch_errors = {}   # free-form face -> (patch centres, worst tolerance ratio per patch)
+        # free-form face -> (su, sv, plane map) of its curvature metric (sizing.freeform_metric;
+        # the map refined where patches miss), None where it has none
+        self.plane_maps = {}
         self.fit_checks = {}     # face -> its fit's deviation, if recognised by fitting (_checked_fit)
         self.metric_faces = set()  # faces the last plan laid out by their rule's metric
         self.aspect_one = set()    # those of them laid out at aspect one (_metric_fits)
@@ -669,6 +672,7 @@ class _Plan:
             steps = {} if fi in self.swept else \
                 {k: v / self.refinement[fi] for k, v in sizing.face_steps(info, sz).items()}
             smap = self._size_map(fi) if fi in self.size_maps else None
+            fmetric = self._freeform_metric(fi) if smap is not None else None
             ext = self.swept.get(fi)
             for ei in self.face_edges[fi]:
                 pts = self.edge_samples.get(ei)
@@ -679,6 +683,8 @@ class _Plan:
                         else self._profile_request(fi, ei)
                 elif smap is None:
                     n = self._edge_request(fi, ei, info, steps, pts)
+                elif fmetric is not None:
+                    n = self._plane_map_edge_request(fi, ei, fmetric, pts)
                 else:
                     n = self._map_edge_request(ei, smap, pts)
                 own[(fi, ei)] = max(own.get((fi, ei), 1), n)
@@ -702,6 +708,13 @@ class _Plan:
                 # 10 259 triangles)
                 face_plans[fi] = {"quads": False, "structured": False, "size": None, "size_map": smap,
                                   "grow": PLANE_GRADING}
+                if fmetric is not None:
+                    # laid out by its curvature in each direction: in (su u, sv v) with the
+                    # plane map's sizes (the 3D map for gmsh's own route, a fallback)
+                    su, sv, plane, patches = fmetric
+                    face_plans[fi].update({"metric": [su, sv], "plane_size_map": plane.tolist(),
+                                           "size": float(plane[:, 3].max()), "estimate": patches,
+                                           "freeform_metric": True})
             if ext is not None:
                 # a grid (the tri policy splits its quads as on a cylinder); meshed freely
                 # only as a fallback, no finer than its boundary
@@ -742,7 +755,7 @@ class _Plan:
         self._graded_plane_edges(face_plans, requests)
         aspect_one = set()
         for fi in sorted(self.unstructured):
-            if face_plans[fi].get("metric"):
+            if face_plans[fi].get("metric") and not face_plans[fi].get("freeform_metric"):
                 if self._metric_fits(fi, face_plans[fi], requests):
                     # the rule's own layout; its triangles no shorter across than half
                     # their length along the circumference (a thin band's triangles, long
@@ -880,6 +893,40 @@ class _Plan:
             self.size_maps[fi] = sizing.freeform_size_map(self.faces[fi - 1], self.infos[fi - 1], self.options)
         return self.size_maps[fi]
 
+    def _freeform_metric(self, fi):
+        """(su, sv, plane map, patches) of a free-form face laid out by its curvature
+        metric (sizing.freeform_metric, made once; the map refined by refine()), or None:
+        not at cusp corners (as the rule metric) nor on a face with a pole (a degenerate
+        edge, where the plane's metric collapses: such a face of
+        gmsh_periodic_u_cst.step missed by 21.6 deg, against 0.72 on its 3D map), nor
+        where it has none."""
+        if fi not in self.plane_maps:
+            from NagataWB.meshing import sizing
+            metric = None
+            face = self.faces[fi - 1]
+            if fi not in self.cusps and not any(e.Degenerated for e in face.Edges):
+                metric = sizing.freeform_metric(face, self.options)
+            self.plane_maps[fi] = metric
+        metric = self.plane_maps[fi]
+        if metric is None:
+            return None
+        su, sv, plane, patches = metric
+        return su, sv, plane, patches
+
+    def _plane_map_edge_request(self, fi, ei, fmetric, pts):
+        """Elements of an edge of a face laid out by its curvature metric: its span in
+        the scaled plane, each stretch in units of the plane map's size there (the
+        spacing the plane route gives its boundary is that plane's own)."""
+        from NagataWB.meshing import sizing
+        su, sv, plane, _ = fmetric
+        if (fi, ei) not in self.edge_uv:
+            self.edge_uv[(fi, ei)] = sizing.face_parameters(self.faces[fi - 1], pts)
+        xy = self.edge_uv[(fi, ei)] * [su, sv]
+        seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
+        mid = 0.5 * (xy[1:] + xy[:-1])
+        h = sizing.map_sizes(plane, np.column_stack([mid, np.zeros(len(mid))]))
+        return max(1, int(math.ceil(float((seg / h).sum()) - 1e-9)))
+
     def _map_edge_request(self, ei, smap, pts):
         """Elements of an edge of a size-map face: evenly spaced nodes (the mesher's
         default), no coarser than the smallest size of the map along the edge; at the
@@ -1001,6 +1048,8 @@ class _Plan:
             if f["structured"]:
                 e = f["edges"]
                 n = counts.get(e[0], 1) * counts.get(e[1], 1)
+            elif face_plans[fi].get("estimate"):
+                n = max(boundary, int(face_plans[fi]["estimate"]))
             elif face_plans[fi].get("size_map") is not None:
                 from NagataWB.meshing import sizing
                 n = max(boundary, sizing.size_map_patches(face_plans[fi]["size_map"], self.faces[fi - 1].Area))
@@ -1065,6 +1114,8 @@ class _Plan:
             self.refinement[fi] = snap["refinement"][fi]
             if fi in self.size_maps:
                 self.size_maps[fi] = snap["size_maps"][fi]
+            if fi in snap["plane_maps"]:
+                self.plane_maps[fi] = snap["plane_maps"][fi]
             if fi in snap["metric_maps"]:
                 self.metric_maps[fi] = snap["metric_maps"][fi]
             else:
@@ -1192,7 +1243,9 @@ class _Plan:
         The mesher puts edge nodes on the CAD edge curve, which a file may store up to
         its edge tolerance off the faces (4e-3 mm in gmsh_t20_data.step); a node off its
         surface tilts every patch around it, and refining only makes that worse.  Moved
-        are nodes whose faces are all analytic, by at most a few edge tolerances."""
+        are nodes whose faces are all analytic or evaluated with numpy (B-splines), by at
+        most a few edge tolerances; where the faces meet tangentially and apart, the node
+        goes midway (nearest_common_point), each face's tilt halved."""
         from core.surfaces import nearest_common_point
         nodes = np.array(mesh.nodes, float)
         faces_of, tolerance = {}, {}
@@ -1202,13 +1255,22 @@ class _Plan:
             for i in ids:
                 faces_of.setdefault(int(i), set()).update(faces)
                 tolerance[int(i)] = max(tolerance.get(int(i), 0.0), tol)
+        surfaces = {}
+        for f in {f for faces in faces_of.values() for f in faces}:
+            if self.infos[f - 1].surface is not None:
+                surfaces[f] = self.infos[f - 1].surface
+            elif self._numpy_reference(f) is not None:
+                # a B-spline face too: gmsh_SampleCrankshaft4A.stp's blends meet their
+                # neighbours 0.18 mm apart, and every patch along such an edge tilted
+                # by its whole gap over one element (folds to 88 deg)
+                surfaces[f] = _FootSurface(self._numpy_reference(f))
         groups = {}
         for i, faces in faces_of.items():
-            if faces and all(self.infos[f - 1].surface is not None for f in faces):
+            if faces and all(f in surfaces for f in faces):
                 groups.setdefault(tuple(sorted(faces)), []).append(i)
         for faces, ids in groups.items():
             ids = np.array(ids)
-            moved = nearest_common_point(nodes[ids], [self.infos[f - 1].surface for f in faces])
+            moved = nearest_common_point(nodes[ids], [surfaces[f] for f in faces])
             step = np.linalg.norm(moved - nodes[ids], axis=1)
             limit = 10.0 * np.array([tolerance[i] for i in ids]) + 1e-9 * self.size
             ok = np.isfinite(step) & (step <= limit)
@@ -1398,7 +1460,7 @@ class _Plan:
         # (what restore_lost goes back to for a face the next pass cannot mesh)
         self.last_refined = set(failing)
         self.before_refine = {"refinement": dict(self.refinement), "size_maps": dict(self.size_maps),
-                              "metric_maps": dict(self.metric_maps),
+                              "metric_maps": dict(self.metric_maps), "plane_maps": dict(self.plane_maps),
                               "count_floor": dict(self.count_floor),
                               "unstructured": set(self.unstructured), "fallbacks": set(self.fallbacks)}
         for fi, ratio in failing.items():
@@ -1474,6 +1536,8 @@ class _Plan:
                 self.size_maps[fi] = sizing.refine_size_map(self._size_map(fi), centres,
                                                             ratios / MAP_AIM, order=MAP_ORDER,
                                                             min_size=floor)
+                if self.plane_maps.get(fi) is not None:
+                    self._refine_plane_map(fi, centres, ratios)
                 continue
             if folded and fi not in self.fallbacks:
                 # (not an extrusion's: frozen above) a folded grid (a squashed corner of a three-sided face, slivers along a
@@ -1510,6 +1574,32 @@ class _Plan:
                 if ei in self.used_counts and type(self.edges[ei - 1].Curve).__name__ != "Line":
                     self.count_floor[ei] = max(self.count_floor.get(ei, 1),
                                                int(math.ceil(self.used_counts[ei] * factor - 1e-9)))
+
+    def _refine_plane_map(self, fi, centres, ratios):
+        """The plane map of a face laid out by its curvature metric, refined where its
+        patches miss (sizing.refine_size_map in the scaled plane, at the (u, v) of the
+        centres of the patches that miss)."""
+        from NagataWB.meshing import sizing
+        su, sv, plane, patches = self.plane_maps[fi]
+        miss = np.isfinite(ratios) & (ratios > 1.0)
+        if not miss.any():
+            return
+        uv = self._feet_uv(fi, centres[miss])
+        xy = np.column_stack([uv * [su, sv], np.zeros(len(uv))])
+        refined = sizing.refine_size_map(plane, xy, ratios[miss] / MAP_AIM, order=MAP_ORDER,
+                                         min_size=sizing.MIN_SIZE_FRACTION * float(plane[:, 3].min()))
+        # (the estimate grows as the map's mean 1 / h^2)
+        grown = float(np.mean(refined[:, 3] ** -2.0) / np.mean(plane[:, 3] ** -2.0))
+        self.plane_maps[fi] = (su, sv, refined, int(math.ceil(patches * grown)))
+
+    def _feet_uv(self, fi, points):
+        """(u, v) of points on a free-form face: numpy feet where its surface has them."""
+        ref = self._numpy_reference(fi)
+        if ref is not None:
+            u, v = ref.foot(np.asarray(points, float))[:2]
+            return np.column_stack([u, v])
+        from NagataWB.meshing import sizing
+        return sizing.face_parameters(self.faces[fi - 1], np.asarray(points, float))
 
     def refine_locally(self, fi, centres, ratios):
         """Smaller elements only where a face laid out by its rule's metric misses: each
@@ -1633,7 +1723,9 @@ class _Plan:
                 "mesh": "unstructured" if fi in self.unstructured else "structured",
                 # a free curved face laid out in its (u, v) by its rule's steps (or at
                 # aspect one, its boundary too fine for the rule's anisotropy)
-                "layout": ("rule metric, aspect one" if fi in self.aspect_one else "rule metric")
+                # (a free-form face by its curvature in each direction: freeform_metric)
+                "layout": ("curvature metric" if self.plane_maps.get(fi) is not None
+                           else "rule metric, aspect one" if fi in self.aspect_one else "rule metric")
                 if fi in self.metric_faces else None,
                 "fallback": fi in self.fallbacks,
                 "route": route if fi not in self.mesh_failed else None,
@@ -1671,6 +1763,30 @@ class _Plan:
         order = sorted(range(len(records)), key=lambda k: records[k]["index"])
         self.record_faces = [k + 1 for k in order]     # the shape's face of each record
         return [records[k] for k in order]
+
+
+class _FootSurface:
+    """A free-form face as core.surfaces.nearest_common_point takes a surface: the unit
+    normal at each point's foot and the signed distance along it (numpy feet of a
+    verify.FaceReference; the feet of the last points asked are kept, as both are asked
+    of the same points in turn)."""
+
+    def __init__(self, reference):
+        self.reference = reference
+        self._last = None
+
+    def _feet(self, x):
+        x = np.asarray(x, float)
+        if self._last is None or self._last[0].shape != x.shape or not np.array_equal(self._last[0], x):
+            _, _, foot, normal, _ = self.reference.foot(x)
+            self._last = (x.copy(), normal, np.einsum("ij,ij->i", x - foot, normal))
+        return self._last
+
+    def normal(self, x):
+        return self._feet(x)[1]
+
+    def signed_distance(self, x):
+        return self._feet(x)[2]
 
 
 def _face_uv(face, points):

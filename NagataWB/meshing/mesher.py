@@ -1018,16 +1018,18 @@ class _FaceBuilder:
                # (a free curved face's "grow": graded like a plane, but on its own route)
                "grading": fp.get("grading") or fp.get("grow")}
         size_map = fp.get("size_map")
-        if size_map is not None and len(size_map):
+        plane_map = fp.get("plane_size_map") if job["route"] != "occ" and route.startswith("plane") else None
+        if plane_map is not None:
+            # sizes at points of the scaled (u, v) plane itself (a face refined locally in
+            # its rule's metric, pipeline._Plan.refine_locally; a free-form face laid out
+            # by its curvature, sizing.freeform_metric)
+            job["size_map"] = np.asarray(plane_map, float).reshape(-1, 4).tolist()
+        elif size_map is not None and len(size_map):
             size_map = np.asarray(size_map, float).reshape(-1, 4)
             if job["route"] == "occ":
                 job["size_map"] = size_map.tolist()
             else:                 # (the plane route has no 3D points: the finest size)
                 job["size"] = float(size_map[:, 3].min()) if not size else min(float(size), float(size_map[:, 3].min()))
-        if job["route"] != "occ" and fp.get("plane_size_map") is not None and route.startswith("plane"):
-            # sizes at points of the scaled (u, v) plane itself (a face refined locally in
-            # its rule's metric: pipeline._Plan.refine_locally)
-            job["size_map"] = np.asarray(fp["plane_size_map"], float).reshape(-1, 4).tolist()
         if job["route"] == "occ":
             curves = []
             index_of = edge_index(self.shape)

@@ -460,6 +460,109 @@ def freeform_size_map(face, info, options, n=MAP_GRID):
     return graded(np.column_stack([x[keep], h[keep]]))
 
 
+# a free-form face's metric layout keeps its elements' 3D aspect (long over short) under
+# this: the seed's triangle rule is studied up to the aspects of its cylinders, and a
+# longer element beside a finer boundary is a sliver
+FREEFORM_MAX_ASPECT = 8.0
+# ... and is taken only where it needs fewer than this share of the isotropic 3D map's
+# patches (the same sum over the face's samples).  At 1.25 times, four B-spline flanks of
+# gmsh_wrenchnut.stp estimated at 0.93 to 1.02 times their 3D map's came out at twice
+# their estimates on the plane route (154 374 patches for the part against 86 537)
+FREEFORM_METRIC_GAIN = 0.8
+
+
+def freeform_metric(face, options, n=MAP_GRID):
+    """The layout of a free-form face sized by its curvature in each direction: (su, sv,
+    plane map, patches).  In the plane (su u, sv v) of its own parameters a unit of
+    length is the typical element, and the plane map ([x, y, 0, h] rows at the sample
+    points inside the face, graded) gives the size each point asks for there, so that an
+    isotropic mesh of that plane is anisotropic on the face where its curvature is: long
+    along a blend, short across it.  The size along u is the circle law's (and the
+    curvature gradient's, as in freeform_size_map) for the rate at which the normal turns
+    along u, |dn/du| / |S_u| (twist included), and the change of the curvature along u,
+    the same along v; their parametric steps are h_u / |S_u| and h_v / |S_v|.  patches: the triangles that layout has, about.
+    None where the surface is not evaluated with numpy (bspline.supports), has too few
+    regular points inside the face, or too little gain over the isotropic 3D size map
+    (FREEFORM_METRIC_GAIN); such faces keep that map.  Of the
+    anisotropic layout and the isotropic one in the same kind of plane, the one with
+    fewer patches is taken.  (One
+    size from the larger principal curvature everywhere put 0.09 mm triangles along the
+    19 mm of a crankshaft's free-form blend, whose radius asks for that across it only.)"""
+    from NagataWB.verification import bspline
+    if not bspline.supports(face.Surface):
+        return None
+    try:
+        nurbs = bspline.from_freecad(face.Surface, box=face.ParameterRange)
+    except bspline.BSplineError:
+        return None
+    u0, u1, v0, v1 = face.ParameterRange
+    us, vs = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
+    us, vs = us.ravel(), vs.ravel()
+    x, xu, xv, xuu, xuv, xvv = nurbs.evaluate(us, vs, 2)
+    cross = np.cross(xu, xv)
+    area = np.linalg.norm(cross, axis=1)
+    normal, degenerate = bspline.unit_normals(xu, xv, float(np.median(area)) if len(area) else 1.0)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        def turn(dN):
+            # |d(unit normal)| from the derivative of the unnormalised normal
+            tangential = dN - normal * np.einsum("ij,ij->i", normal, dN)[:, None]
+            return np.linalg.norm(tangential, axis=1) / area
+        lu, lv = np.linalg.norm(xu, axis=1), np.linalg.norm(xv, axis=1)
+        ku = turn(np.cross(xuu, xv) + np.cross(xu, xuv)) / lu
+        kv = turn(np.cross(xuv, xv) + np.cross(xu, xvv)) / lv
+        k1, k2 = bspline.principal_curvatures(xu, xv, xuu, xuv, xvv, normal)
+    kmax = np.fmax(np.abs(k1), np.abs(k2))
+    inside = np.array([face.isPartOfDomain(float(a), float(b)) for a, b in zip(us, vs)], dtype=bool)
+    regular = ~degenerate & np.isfinite(ku) & np.isfinite(kv) & np.isfinite(kmax) & (lu > 0) & (lv > 0)
+    ok = inside & regular
+    if ok.sum() < 4:
+        return None
+    size = face.BoundBox.DiagonalLength
+    # (spikes capped as in freeform_size_map, by the face's own typical curvature)
+    _, cap = _cap_spikes(kmax, size, kmax[ok])
+    if cap is not None:
+        ku, kv, kmax = np.fmin(ku, cap), np.fmin(kv, cap), np.fmin(kmax, cap)
+    X, K = x.reshape(n, n, 3), np.where(regular, kmax, np.nan).reshape(n, n)
+    # the curvature's change along each direction limits the elements along it (along a
+    # blend its radius changes slowly, across it the curvature ends at its edges)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        grad_u = np.abs(np.gradient(K, axis=0) / np.linalg.norm(np.gradient(X, axis=0), axis=2)).ravel()
+        grad_v = np.abs(np.gradient(K, axis=1) / np.linalg.norm(np.gradient(X, axis=1), axis=2)).ravel()
+    grad_u = np.where(np.isfinite(grad_u), grad_u, 0.0)
+    grad_v = np.where(np.isfinite(grad_v), grad_v, 0.0)
+    hu = freeform_sizes(ku[ok], options, size, gradient=grad_u[ok])
+    hv = freeform_sizes(kv[ok], options, size, gradient=grad_v[ok])
+    if cap is not None:
+        # (no first size below the circle law's at the cap, as in freeform_size_map)
+        floor = freeform_sizes(np.array([cap]), options, size)[0]
+        hu, hv = np.fmax(hu, floor), np.fmax(hv, floor)
+    hu = np.fmin(hu, FREEFORM_MAX_ASPECT * hv)
+    hv = np.fmin(hv, FREEFORM_MAX_ASPECT * hu)
+    # each inside sample stands for one cell of the grid: triangles of side h in the
+    # plane, against those of the isotropic 3D map (side min(h_u, h_v))
+    cell = (u1 - u0) / (n - 1) * (v1 - v0) / (n - 1)
+    triangle = math.sqrt(3.0) / 4.0
+    h3 = np.fmin(hu, hv)
+    isotropic = float(np.sum(cell * area[ok] / (triangle * h3 ** 2)))
+    best = None
+    # anisotropic, and isotropic on the face but laid out in the same plane (where the
+    # anisotropy turns across the face, one scale of the plane fits it nowhere well:
+    # four B-spline flanks of gmsh_wrenchnut.stp asked 2.2 times the isotropic map's)
+    for a, b in ((hu, hv), (h3, h3)):
+        du, dv = a / lu[ok], b / lv[ok]
+        su, sv = 1.0 / float(np.median(du)), 1.0 / float(np.median(dv))
+        plane = graded(np.column_stack([us[ok] * su, vs[ok] * sv, np.zeros(int(ok.sum())),
+                                        np.fmin(du * su, dv * sv)]))
+        patches = float(np.sum(cell * su * sv / (triangle * plane[:, 3] ** 2)))
+        if best is None or patches < best[3]:
+            best = (su, sv, plane, patches)
+    if not best[3] < FREEFORM_METRIC_GAIN * isotropic:
+        # no clear gain: the face is not anisotropic enough, or its parameters distort it
+        # too much for one plane
+        return None
+    return best[:3] + (int(math.ceil(best[3])),)
+
+
 def _cap_spikes(k, size, typical=None):
     """(curvatures (P,) at most the cap, the cap): CURVATURE_SPREAD times the median of
     `typical` (default: k itself), or 1 / size; the cap None where none is finite."""

@@ -126,3 +126,25 @@ def test_a_fit_off_the_face_by_more_than_a_tenth_of_the_tolerance_is_refused():
     demoted, check = pipeline._checked_fit(face, info, strict)
     assert demoted.kind == "freeform" and demoted.surface is None and not demoted.fitted
     assert "refused" in check and check["refused"] in demoted.notes
+
+
+def test_a_free_form_trough_is_laid_out_by_its_curvature_in_each_direction(monkeypatch):
+    """A B-spline trough (80 x 20 mm, curved across, nearly straight along; no canonical
+    fit, no sweep) sized by its larger curvature everywhere is filled with triangles as
+    short along it as across it; laid out in (su u, sv v) by its curvature and the
+    curvature's change in each direction (sizing.freeform_metric) it meets the tolerance
+    with far fewer.  Both layouts are run: the curvature metric's must need under half
+    the patches of the isotropic map's, and both must meet the tolerance."""
+    from NagataWB.meshing import sizing
+    face = models.tapered_trough()
+    metric = pipeline.convert(face, pipeline.Options(), name="trough")
+    assert metric.exit_code == 0, metric.report["totals"]
+    rec = metric.report["faces"][0]
+    assert rec["type"] == "freeform" and rec["layout"] == "curvature metric", rec
+    assert rec["measured"]["max_normal_deg"] <= 0.1 and rec["measured"]["max_radial_percent"] <= 0.02
+    monkeypatch.setattr(sizing, "FREEFORM_METRIC_GAIN", 0.0)     # never the metric
+    isotropic = pipeline.convert(face, pipeline.Options(), name="trough")
+    assert isotropic.exit_code == 0
+    assert isotropic.report["faces"][0]["layout"] is None
+    assert rec["patches"] < 0.5 * isotropic.report["faces"][0]["patches"], \
+        (rec["patches"], isotropic.report["faces"][0]["patches"])
