@@ -195,6 +195,10 @@ def convert(source, options=None, name=None):
         # (foreseen from the last pass, gmsh_SampleCrankshaft4A.stp's third pass meshed
         # for 75 s against 19 s for the second: over 330 s in all, on a loaded machine)
         plan.mesh_deadline = plan.deadline if model is not None and not fold_pass else None
+        if fold_pass:
+            # (the pass for folds alone stops too, a share of the limit later: on
+            # gmsh_SampleCrankshaft4A.stp one gapped blend meshed for 54 s in it)
+            plan.mesh_deadline = t_start + FOLD_PASS_SLACK * options.time_limit
         plan.measure_all = fold_pass
         try:
             mesh = plan.mesh(face_plans, edge_counts)
@@ -209,9 +213,11 @@ def convert(source, options=None, name=None):
                 face_plans, edge_counts = plan.mesh_plan()
                 mesh = plan.mesh(face_plans, edge_counts)
         except PassOverTime:
-            refinement_stopped = ("time limit: pass %d was still meshing at %.0f s (--time-limit) "
+            refinement_stopped = ("time limit: pass %d was still meshing at %.0f s (--time-limit%s) "
                                   "and was stopped; the faces that miss are those of pass %d"
-                                  % (refine_pass + 1, options.time_limit, refine_pass))
+                                  % (refine_pass + 1, plan.mesh_deadline - t_start,
+                                     " x %g, re-meshing folded faces" % FOLD_PASS_SLACK if fold_pass else "",
+                                     refine_pass))
             plan.keep_last_pass(kept, refinement_run)
             timer.lap("mesh")
             break
@@ -386,6 +392,15 @@ def shape_topology(shape):
 BOUNDARY_GAP_SHARE = 0.5
 # a patch normal this far from the surface's is a fold of the patch, not an approximation error
 FOLD_DEG = 30.0
+# a B-spline face's edge node is moved onto the point all its faces share only within
+# this many times its largest distance from them (_nodes_on_faces)
+COMMON_POINT_REACH = 3.0
+# gaps between a face and its edge nodes under this share of the part's size are left
+# alone (_ramp_gaps), and interior lifts under it are not made
+RAMP_MIN_GAP = 1e-7
+# the pass past the time limit that re-meshes folded faces alone stops meshing at this
+# many times the limit (its last pass kept)
+FOLD_PASS_SLACK = 1.15
 # a surface recognised by fitting is accepted only if it lies off the face by less than
 # this share of each admissible error (_checked_fit; issue 24: "far below", "say under a
 # tenth of it")
@@ -500,6 +515,10 @@ class _Plan:
         self.left_out = cad.left_out_faces(shape)
         self.inner = {fi for fi, (kind, _) in self.left_out.items() if kind == "inner"}
         self.offsets = {}        # face -> boundary_offset, once (its edges do not change)
+        # face -> largest distance of its edge nodes from its surface, last mesh (where known)
+        self.edge_node_offsets = {}
+        self.moved_edge_nodes = {}  # face -> (edge nodes moved onto it, largest move), last mesh
+        self.ramped_nodes = {}   # face -> interior nodes lifted towards its gapped edge nodes, last mesh
         self.size_maps = {fi: None for fi, info in enumerate(infos, start=1)
                           if info.surface is None and fi not in self.swept
                           and fi not in self.left_out}
@@ -1198,6 +1217,7 @@ class _Plan:
             asm_faces.append((fi, info, face, ids, uv, tri, quad))
         if extra_nodes:
             nodes = np.concatenate([nodes] + extra_nodes)
+        nodes = self._ramp_gaps(nodes, mesh, asm_faces)
         asm = assemble.Assembly(nodes, self.size)
         for fi, info, face, ids, uv, tri, quad in asm_faces:
             # (made only if some node needs its foot: see face_node_normals)
@@ -1260,21 +1280,113 @@ class _Plan:
             if self.infos[f - 1].surface is not None:
                 surfaces[f] = self.infos[f - 1].surface
             elif self._numpy_reference(f) is not None:
-                # a B-spline face too: gmsh_SampleCrankshaft4A.stp's blends meet their
-                # neighbours 0.18 mm apart, and every patch along such an edge tilted
-                # by its whole gap over one element (folds to 88 deg)
+                # a B-spline face too, where its edge nodes then lie on all their faces
+                # (below)
                 surfaces[f] = _FootSurface(self._numpy_reference(f))
         groups = {}
         for i, faces in faces_of.items():
             if faces and all(f in surfaces for f in faces):
                 groups.setdefault(tuple(sorted(faces)), []).append(i)
+        # (faces with an edge node whose faces are not all known here: their CAD
+        # edges' offset stands for their nodes', see gap_offset)
+        partial = {f for faces in faces_of.values() if not all(g in surfaces for g in faces) for f in faces}
+        self.edge_node_offsets = {}
+        self.moved_edge_nodes = {}
         for faces, ids in groups.items():
             ids = np.array(ids)
             moved = nearest_common_point(nodes[ids], [surfaces[f] for f in faces])
             step = np.linalg.norm(moved - nodes[ids], axis=1)
             limit = 10.0 * np.array([tolerance[i] for i in ids]) + 1e-9 * self.size
-            ok = np.isfinite(step) & (step <= limit)
+            finite = np.isfinite(moved).all(axis=1)
+            ok = finite & (step <= limit)
+            if any(isinstance(surfaces[f], _FootSurface) for f in faces) and finite.any():
+                # only onto a point of every face: where B-spline faces meet tangentially
+                # and apart, midway put the gap on both (gmsh_SampleCrankshaft4A.stp's
+                # blends lie on their edges, 0.18 mm from the faces beside them: 29 -> 47
+                # failed faces); the edge's own curve keeps it on one
+                off = np.full(len(ids), np.inf)
+                off[finite] = np.max([np.abs(surfaces[f].signed_distance(moved[finite])) for f in faces], axis=0)
+                ok &= off <= 1e-9 * self.size + 1e-3 * step
+                # and near the node: faces meeting at a few degrees and apart meet far
+                # off (there, 0.18 mm apart at 2 deg: 0.57 mm away), and the nodes
+                # slid along the edge onto each other there
+                gap = np.max([np.abs(surfaces[f].signed_distance(nodes[ids])) for f in faces], axis=0)
+                ok &= step <= COMMON_POINT_REACH * gap + 1e-9 * self.size
             nodes[ids[ok]] = moved[ok]
+            for f in faces:
+                left = np.abs(surfaces[f].signed_distance(nodes[ids]))
+                if f not in partial:
+                    self.edge_node_offsets[f] = max(self.edge_node_offsets.get(f, 0.0),
+                                                    float(np.nanmax(left, initial=0.0)))
+                big = ok & (step > 1e-9 * self.size)
+                if big.any():
+                    n, largest = self.moved_edge_nodes.get(f, (0, 0.0))
+                    self.moved_edge_nodes[f] = (n + int(big.sum()), max(largest, float(step[big].max())))
+        return nodes
+
+    def _face_surface(self, fi):
+        """Face fi's surface with signed_distance and normal on numpy (core.surfaces or
+        _FootSurface), or None."""
+        if self.infos[fi - 1].surface is not None:
+            return self.infos[fi - 1].surface
+        ref = self._numpy_reference(fi)
+        return _FootSurface(ref) if ref is not None else None
+
+    def _ramp_gaps(self, nodes, mesh, asm_faces):
+        """Interior nodes lifted along their normals where the face's edge nodes stay off
+        its surface (a gap in the file that _nodes_on_faces could not close): the lifts
+        are the discrete harmonic extension of the edge nodes' signed offsets over the
+        face's mesh (each interior lift the mean of its neighbours'), so they fall
+        smoothly from a gapped edge to the edges that lie on the face.  A gap taken up by
+        one row of elements tilts them by gap / element (0.18 mm beside 0.09 mm triangles
+        of gmsh_SampleCrankshaft4A.stp turned patches over, 180 deg); spread this way it
+        tilts them by about gap / the face's width, and the distance error stays the
+        gap's, which the edge nodes already have.  Node normals stay the surface's."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.linalg import spsolve
+        on_edges = np.zeros(len(nodes), bool)
+        for ids in mesh.edges.values():
+            on_edges[np.asarray(ids, np.int64)] = True
+        self.ramped_nodes = {}
+        for fi, info, face, ids, uv, tri, quad in asm_faces:
+            ids = np.unique(ids)
+            edge, inner = ids[on_edges[ids]], ids[~on_edges[ids]]
+            if not len(edge) or not len(inner):
+                continue
+            surface = self._face_surface(fi)
+            if surface is None:
+                continue
+            off = np.nan_to_num(surface.signed_distance(nodes[edge]), nan=0.0, posinf=0.0, neginf=0.0)
+            if not (np.abs(off) > RAMP_MIN_GAP * self.size).any():
+                continue
+            # the face's mesh edges, in local numbers (edge nodes first)
+            local = np.full(len(nodes), -1, np.int64)
+            local[edge] = np.arange(len(edge))
+            local[inner] = len(edge) + np.arange(len(inner))
+            pairs = [np.stack([el[:, k], el[:, (k + 1) % el.shape[1]]], axis=1)
+                     for el in (np.asarray(tri, np.int64), np.asarray(quad, np.int64)) if len(el)
+                     for k in range(el.shape[1])]
+            pairs = local[np.concatenate(pairs)]
+            pairs = pairs[(pairs[:, 0] != pairs[:, 1]) & (pairs >= 0).all(axis=1)]
+            pairs = np.unique(np.sort(pairs, axis=1), axis=0)
+            n = len(edge) + len(inner)
+            a = coo_matrix((np.ones(2 * len(pairs)), (np.concatenate([pairs[:, 0], pairs[:, 1]]),
+                                                      np.concatenate([pairs[:, 1], pairs[:, 0]]))),
+                           shape=(n, n)).tocsr()
+            degree = np.asarray(a.sum(axis=1)).ravel()
+            b = len(edge)
+            if (degree[b:] == 0).any():
+                continue             # (a node in no element: no mean to take)
+            laplacian = (coo_matrix((degree[b:], (np.arange(n - b), np.arange(n - b))), shape=(n - b, n - b))
+                         - a[b:, b:]).tocsc()
+            lift = spsolve(laplacian, a[b:, :b] @ off)
+            lift = np.atleast_1d(np.asarray(lift, float))
+            if not np.isfinite(lift).all():
+                continue
+            normal = surface.normal(nodes[inner])
+            good = np.isfinite(normal).all(axis=1) & (np.abs(lift) > RAMP_MIN_GAP * self.size)
+            nodes[inner[good]] += lift[good, None] * normal[good]
+            self.ramped_nodes[fi] = int(good.sum())
         return nodes
 
     def _quad_centres(self, face, info, nodes, quad, quad_uv):
@@ -1507,11 +1619,23 @@ class _Plan:
                     if (moved or now < FEWER_MISSES * before) and ratio < past[-2]:
                         stalled = False
             if len(past) >= 2 and ratio >= past[-2] and \
-                    self._gap_explains(fi, self._boundary_offset_once(fi), self.measured.get(fi, {})):
+                    self._gap_explains(fi, self.gap_offset(fi), self.measured.get(fi, {})):
                 # a miss the file's gap explains that the last refinement did not lower:
                 # finer elements only tilt more against the gap (gmsh_Block.stp's cylinder
                 # 255 went from 722 to 111 523 patches, 1.54 to 1.97 deg)
                 stalled = True
+            if self.plane_maps.get(fi) is not None and len(past) >= 2 and ratio >= past[-2] \
+                    and not self._gap_explains(fi, self.gap_offset(fi), self.measured.get(fi, {})):
+                # a face laid out by its curvature metric whose error did not fall: its
+                # isotropic 3D map from now on, which the mesher follows more closely (a
+                # thread's flank went 1.85, 2.97, 2.23, 2.23, 3.57 times the tolerance in
+                # the plane, refined where it missed)
+                self.plane_maps[fi] = None
+                self.size_maps[fi] = None       # (its first map again, refined as before)
+                self.history[fi] = [ratio]      # (judged afresh on that map)
+                for record in (self.count_history, self.miss_history, self.orders):
+                    record.pop(fi, None)
+                continue
             if may_freeze and (stalled or (len(slow) == 2 and max(slow) < SLOW_ORDER)):
                 # refining did not help, twice (a free mesh's worst element may not improve
                 # in one pass; a node the file puts off its face never does), or helped far
@@ -1658,6 +1782,14 @@ class _Plan:
             self.numpy_references[fi] = ref if ref is not None and ref.vectorised else None
         return self.numpy_references[fi]
 
+    def gap_offset(self, fi):
+        """How far the face's edge nodes stay off its surface in the last mesh, where
+        every one of them was put on all its faces it could be (_nodes_on_faces), else
+        its CAD edges' offset (boundary_offset): the gap the patches must follow."""
+        if fi in self.edge_node_offsets:
+            return self.edge_node_offsets[fi]
+        return self._boundary_offset_once(fi)
+
     def _boundary_offset_once(self, fi):
         """boundary_offset(fi), computed once per face (its edges do not change)."""
         if fi not in self.offsets:
@@ -1739,6 +1871,12 @@ class _Plan:
                 # whether the fit was refused (the face is measured against itself)
                 "fit_deviation": self.fit_checks.get(fi),
                 "status": "ok" if ratio <= 1.0 and fi not in self.mesh_failed and fi not in self.unverified else "failed"})
+            if fi in self.ramped_nodes:
+                records[-1]["gap_ramp_nodes"] = self.ramped_nodes[fi]
+            if fi in self.moved_edge_nodes:
+                # edge nodes put on the exact surfaces of all their faces (_nodes_on_faces)
+                n, largest = self.moved_edge_nodes[fi]
+                records[-1]["edge_nodes_moved"] = {"nodes": n, "largest": largest}
             if fi in self.inner:
                 records[-1].update(status="inner", reason=self.left_out[fi][1])
             elif fi in self.mesh_failed:
@@ -1749,17 +1887,20 @@ class _Plan:
             elif records[-1]["status"] == "failed":
                 offset = self._boundary_offset_once(fi)
                 records[-1]["boundary_offset"] = offset
-                if self._gap_explains(fi, offset, meas):
+                nodes_off = self.gap_offset(fi)
+                if self._gap_explains(fi, nodes_off, meas):
                     records[-1]["reason"] = (
-                        "its CAD edges lie up to %.3g off its surface (a gap in the file): the "
-                        "patches follow the edges, so the errors beside them are the file's" % offset)
+                        "its CAD edges lie up to %.3g off its surface (a gap in the file), and "
+                        "its edge nodes, shared with the faces beside it, up to %.3g: the patches "
+                        "follow them, so the errors beside them are the file's" % (offset, nodes_off))
                 else:
                     records[-1]["reason"] = self._miss_reason(fi, attempts, refinement_stopped)
                     distance = meas.get("max_distance") or 0.0
-                    if distance > 0 and offset >= 0.1 * distance:
+                    if distance > 0 and nodes_off >= 0.1 * distance:
                         records[-1]["reason"] += (
-                            "; its CAD edges lie up to %.3g off its surface (a gap in the file), "
-                            "%.0f %% of its distance error" % (offset, 100.0 * offset / distance))
+                            "; its edge nodes lie up to %.3g off its surface (its CAD edges up to "
+                            "%.3g: a gap in the file), %.0f %% of its distance error"
+                            % (nodes_off, offset, 100.0 * nodes_off / distance))
         order = sorted(range(len(records)), key=lambda k: records[k]["index"])
         self.record_faces = [k + 1 for k in order]     # the shape's face of each record
         return [records[k] for k in order]

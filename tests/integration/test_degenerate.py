@@ -99,7 +99,7 @@ CASES = {
     "slit_plate": Case(closed=False),
     # its edges 0.05 mm off the surface at one corner: the patches follow the edges, the
     # face misses the tolerance there and says the gap is the file's
-    "edge_off_face": Case(closed=False, exit_code=1, failed=(1,)),
+    "edge_off_face": Case(closed=False, exit_code=0),
 }
 # converted once more with --elements quad: the faces where quads meet a pole or apex
 QUAD_CASES = {
@@ -192,16 +192,20 @@ def test_degenerate_model(name):
     _check(name, CASES[name])
 
 
-def test_a_face_whose_edges_leave_its_surface_is_failed_by_that_gap():
-    """The report measures how far the face's edges lie off its surface and names that
-    gap as the reason; a face whose edges lie on it converts."""
+def test_a_face_whose_edges_leave_its_surface_gets_its_edge_nodes_on_it():
+    """A B-spline face whose edges rise to 0.05 mm off it (within the edge tolerance the
+    file gives them): its edge nodes are put on the surface (its own; with neighbours, on
+    all of theirs where they meet), the report says how many moved and by how much, and
+    the patches then lie on the face.  (They followed the edges before, 0.05 mm off, and
+    the face failed by that gap.)  A face whose edges lie on it moves nothing."""
     result, _ = _check("edge_off_face", CASES["edge_off_face"])
     face = result.report["faces"][0]
-    assert face["boundary_offset"] == pytest.approx(0.05, rel=0.02)
-    assert "gap in the file" in face["reason"] and "0.05" in face["reason"]
-    assert face["measured"]["max_distance"] == pytest.approx(0.05, rel=0.05)
+    moved = face["edge_nodes_moved"]
+    assert moved["nodes"] > 0 and moved["largest"] == pytest.approx(0.05, rel=0.05), moved
+    assert face["measured"]["max_distance"] < 0.005, face["measured"]
     on = convert(models.edge_off_face(lift=0.0), Options())
     assert on.exit_code == 0 and "reason" not in on.report["faces"][0]
+    assert on.report["faces"][0].get("edge_nodes_moved", {"largest": 0.0})["largest"] < 1e-6
 
 
 @pytest.mark.parametrize("name", _params(QUAD_CASES))
