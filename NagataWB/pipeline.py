@@ -1532,31 +1532,56 @@ class _Plan:
         a cylinder, not undone, cost three 45-degree cylinders beside it 0.01 -> 2.8 deg;
         an OCC-triangulated disc's ear unfolded costs the cone beside it 1.2 deg, and a
         patch turned over is the worse miss)."""
+        done = 0
+        cusp_faces = {fi for fi in folded if fi in self.cusps}
+        if cusp_faces:
+            # first the sides at the cusp corners of the folded faces' collapsed quads
+            from scipy.spatial import cKDTree
+            points = np.array([p for fi in sorted(cusp_faces) for p in self.cusps[fi]], float)
+            d, k = cKDTree(model.nodes).query(points)
+            cusp_nodes = set(k[d <= 1e-7 * self.size].tolist())
+            n, _ = self._straighten_step(model, folded, verify, lambda: assemble.straighten_cusp_sides(
+                model, cusp_nodes, cusp_faces))
+            done += n
+            folded = {fi for fi in folded if (self.measured.get(fi, {}).get("max_normal_deg") or 0.0) > FOLD_DEG}
+            if not folded:
+                return done
         keep = set()
         for _ in range(4):
-            saved_c = {k: b["c"].copy() for k, b in model.blocks.items()}
-            n, changed = assemble.straighten_folds(model, folded, keep)
-            if not n:
-                return 0
-            touched = {int(fi) for k, m in changed.items() for fi in np.unique(model.blocks[k]["face"][m])}
-            saved = {fi: (self.measured.get(fi), self.measured_key.get(fi),
-                          copy.deepcopy(self.patch_measures.get(fi))) for fi in touched}
-            passed = {fi for fi in touched if fi not in folded and self.measured.get(fi)
-                      and _worst_ratio(self.measured[fi], self.options) <= 1.0}
-            self.remeasure(model, verify, changed)
-            unfolded = {fi for fi in folded if (self.measured.get(fi, {}).get("max_normal_deg") or 0.0) <= FOLD_DEG}
-            harmed = {fi for fi in passed if _worst_ratio(self.measured[fi], self.options) > 1.0
-                      and not any(set(self.face_edges[fi]) & set(self.face_edges[f]) for f in unfolded)}
-            if not harmed:
-                return n
-            for k, b in model.blocks.items():
-                b["c"] = saved_c[k]
-            for fi, (measured, key, per_kind) in saved.items():
-                self.measured[fi], self.measured_key[fi] = measured, key
-                if per_kind is not None:
-                    self.patch_measures[fi] = per_kind
+            n, harmed = self._straighten_step(model, folded, verify,
+                                              lambda: assemble.straighten_folds(model, folded, keep))
+            if n or not harmed:
+                return done + n
             keep |= harmed
-        return 0
+        return done
+
+    def _straighten_step(self, model, folded, verify, change):
+        """One straightening, change() (in place on the model's curves: (mesh edges
+        changed, {kind: mask of the patches changed})), its patches measured again; undone
+        if it put a face that met the tolerance out of it, unless a folded face beside
+        that one no longer folds.  Returns (mesh edges changed and kept, faces harmed)."""
+        saved_c = {k: b["c"].copy() for k, b in model.blocks.items()}
+        n, changed = change()
+        if not n:
+            return 0, set()
+        touched = {int(fi) for k, m in changed.items() for fi in np.unique(model.blocks[k]["face"][m])}
+        saved = {fi: (self.measured.get(fi), self.measured_key.get(fi),
+                      copy.deepcopy(self.patch_measures.get(fi))) for fi in touched}
+        passed = {fi for fi in touched if fi not in folded and self.measured.get(fi)
+                  and _worst_ratio(self.measured[fi], self.options) <= 1.0}
+        self.remeasure(model, verify, changed)
+        unfolded = {fi for fi in folded if (self.measured.get(fi, {}).get("max_normal_deg") or 0.0) <= FOLD_DEG}
+        harmed = {fi for fi in passed if _worst_ratio(self.measured[fi], self.options) > 1.0
+                  and not any(set(self.face_edges[fi]) & set(self.face_edges[f]) for f in unfolded)}
+        if not harmed:
+            return n, set()
+        for k, b in model.blocks.items():
+            b["c"] = saved_c[k]
+        for fi, (measured, key, per_kind) in saved.items():
+            self.measured[fi], self.measured_key[fi] = measured, key
+            if per_kind is not None:
+                self.patch_measures[fi] = per_kind
+        return 0, harmed
 
     def keep_last_pass(self, kept, refinement_run):
         """A planned pass is not run: back to the last run pass's estimates, count

@@ -417,6 +417,55 @@ def _straighten_folds(built, edges, nodes, faces=None, fixed=None):
     return changed
 
 
+def straighten_cusp_sides(model, cusp_nodes, faces):
+    """The sides at P of the collapsed quads [P, B, C, P] of `faces` whose P is a cusp
+    corner (cusp_nodes: node numbers) made straight, on every patch sharing them (so the
+    surface stays watertight), in place; returns how many mesh edges changed and {kind:
+    bool mask over the block's patches} of the patches whose curves changed.  Both sides
+    follow their CAD edges, which leave P along one tangent, so the patch has no normal
+    at P and turns by tens of degrees near it (65 deg on a cylinder of gmsh_model1.igs);
+    straight, they leave P along their chords, and the element there is the flat
+    triangle P, B, C (1.1 deg for that 32 mm element, falling with its size)."""
+    built = [(kind, b["conn"], b["normals"], b["c"], b["face"]) for kind, b in model.blocks.items()
+             if len(b["conn"])]
+    where, group, n_groups = _mesh_edges(built, len(model.nodes))
+    patches = {kind: np.zeros(len(b["conn"]), bool) for kind, b in model.blocks.items()}
+    q = model.blocks["quad"]
+    if not len(q["conn"]) or not n_groups:
+        return 0, patches
+    conn = q["conn"]
+    mine = (conn[:, 0] == conn[:, 3]) & np.isin(conn[:, 0], list(cusp_nodes)) & \
+        np.isin(q["face"], list(faces))
+    if not mine.any():
+        return 0, patches
+    n = len(model.nodes)
+    codes = []
+    for i, j in ((0, 1), (2, 3)):           # P-B and C-P (the sides at P)
+        lo = np.minimum(conn[mine, i], conn[mine, j])
+        hi = np.maximum(conn[mine, i], conn[mine, j])
+        codes.append(lo.astype(np.int64) * n + hi)
+    codes = np.unique(np.concatenate(codes))
+    # the groups of those mesh edges, and every patch side in them
+    side_codes = np.empty(len(where), np.int64)
+    for b, (kind, bconn, _, _, _) in enumerate(built):
+        pairs = TRI_EDGES if kind == "tri" else QUAD_EDGES
+        rows = np.flatnonzero(where[:, 0] == b)
+        i = np.array([pairs[e][0] for e in where[rows, 2]], np.int64)
+        j = np.array([pairs[e][1] for e in where[rows, 2]], np.int64)
+        a_, c_ = bconn[where[rows, 1], i], bconn[where[rows, 1], j]
+        side_codes[rows] = np.minimum(a_, c_).astype(np.int64) * n + np.maximum(a_, c_)
+    hit = np.isin(side_codes, codes)
+    values = _gather(built, where[hit])
+    curved = np.abs(values).max(axis=1) > 0 if len(values) else np.zeros(0, bool)
+    if not curved.any():
+        return 0, patches
+    rows = where[hit][curved]
+    _scatter(built, rows, np.zeros((len(rows), 3)))
+    for b, (kind, _, _, _, _) in enumerate(built):
+        patches[kind][rows[rows[:, 0] == b, 1]] = True
+    return int(len(np.unique(group[np.flatnonzero(hit)[curved]]))), patches
+
+
 def split_inverted_quads(model, faces):
     """Quads of `faces` with an inverted corner (core.nagata.inverted_corners: a free
     mesh's quad with two sides along one smooth curved CAD edge, whose curves run
