@@ -634,7 +634,7 @@ def refine_size_map(size_map, patch_centres, patch_ratio, order=3.0, max_factor=
     """A size map refined where the last mesh missed: every patch whose worst tolerance
     ratio exceeds 1 asks for sizes ratio^(1/order) smaller (on canonical faces errors fall
     like h^3 for the normal, h^4 for the radial error; free-form patches' normal error as
-    h^2, but the pipeline keeps 3, see pipeline.MAP_ORDER; at most max_factor per pass)
+    h^2, but the pipeline keeps 3, see conversion.settings.MAP_ORDER; at most max_factor per pass)
     within `reach` times the local size of its centre; the map elsewhere is left as it
     was.  The failing
     centres join the map as points of their own (so a map sparser than the patches still

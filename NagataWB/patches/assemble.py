@@ -525,11 +525,11 @@ def straighten_folds(model, faces=None, keep=()):
     whose curves changed; faces: the faces whose patches are checked (those measured
     folded: the checks alone also flag sound corners, where a grid's boundary runs
     straight on); keep: faces whose patches keep their curves (neighbours that
-    straightening put out of tolerance, see pipeline._Plan.straighten).  A last resort,
-    run on the model that is written: while passes remain, a face that folds is meshed
-    again (another route, finer), which keeps its neighbours' curves; straightening
-    changes theirs too (a coarse quarter disc's fold fixed this way cost the sphere
-    beside it 1.4 -> 11 deg)."""
+    straightening put out of tolerance, see conversion.checking.Checking.straighten).  A
+    last resort, run on the model that is written: while passes remain, a face that
+    folds is meshed again (another route, finer), which keeps its neighbours' curves;
+    straightening changes theirs too (a coarse quarter disc's fold fixed this way cost
+    the sphere beside it 1.4 -> 11 deg)."""
     built = [(kind, b["conn"], b["normals"], b["c"], b["face"]) for kind, b in model.blocks.items()
              if len(b["conn"])]
     edges = _mesh_edges(built, len(model.nodes))

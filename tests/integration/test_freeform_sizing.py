@@ -258,9 +258,9 @@ def test_a_free_form_face_whose_error_does_not_fall_as_its_patches_multiply_is_f
     took; an error that falls by 13 % while the count doubles, twice (order 0.41 <
     SLOW_ORDER; by more than 10 % a pass, so the rule of an error that stays does not
     apply), stops it."""
-    from NagataWB import pipeline
+    from NagataWB.conversion.plan import Plan
     shape = models.bspline_sheet()
-    plan = pipeline._Plan(shape, [recognize.recognize(f) for f in shape.Faces], Options(), "sheet")
+    plan = Plan(shape, [recognize.recognize(f) for f in shape.Faces], Options(), "sheet")
     assert 1 in plan.size_maps
     centres = np.array([tuple(shape.Faces[0].valueAt(0.5, 0.5))])
     for count, ratio in ((1000, 3.0), (2000, 2.6), (4000, 2.25)):
@@ -278,9 +278,9 @@ def test_a_free_form_face_whose_worst_patch_moves_is_still_refined(moves):
     (1.72, 1.71, 1.70), with as many patches missing each time: remeshed whole, its worst
     patch lands somewhere else each pass (models.bspline_sheet did so), and it is still
     refined; where the worst patch stays in one place it has stalled and is frozen."""
-    from NagataWB import pipeline
+    from NagataWB.conversion.plan import Plan
     shape = models.bspline_sheet()
-    plan = pipeline._Plan(shape, [recognize.recognize(f) for f in shape.Faces], Options(), "sheet")
+    plan = Plan(shape, [recognize.recognize(f) for f in shape.Faces], Options(), "sheet")
     face = shape.Faces[0]
     places = [(0.1, 0.1), (0.5, 0.9), (0.9, 0.3)] if moves else [(0.1, 0.1)] * 3
     u0, u1, v0, v1 = face.ParameterRange
@@ -303,9 +303,9 @@ def test_a_face_whose_miss_is_the_file_s_gap_is_frozen_once_refining_does_not_lo
     elements tilt more against a gap): frozen after that pass, where refining would go
     on (gmsh_Block.stp's cylinder: 722 to 111 523 patches, 1.54 to 1.97 deg).  The same
     figures on the face without a gap do not freeze it."""
-    from NagataWB import pipeline
+    from NagataWB.conversion.plan import Plan
     shape = models.edge_off_face(lift=lift)
-    plan = pipeline._Plan(shape, [recognize.recognize(f) for f in shape.Faces], Options(), "gap")
+    plan = Plan(shape, [recognize.recognize(f) for f in shape.Faces], Options(), "gap")
     face = shape.Faces[0]
     u0, u1, v0, v1 = face.ParameterRange
     centres = np.array([tuple(face.valueAt(u0 + (0.2 + 0.15 * k) * (u1 - u0), v0 + 0.5 * (v1 - v0)))

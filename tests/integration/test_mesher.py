@@ -804,7 +804,7 @@ def test_a_face_whose_every_route_folds_takes_the_least_folded_mesh(monkeypatch)
 def test_a_free_face_grows_from_a_fine_boundary_when_asked():
     """A free cylinder side of 2 mm elements whose one rim is cut into 600 (0.1 mm):
     gmsh spreads that spacing over the face (about 12 000 triangles here); with "grow"
-    (pipeline.GROW_RATIO) the elements grow from the rim to 2 mm (about 2 200), as
+    (conversion.settings.GROW_RATIO) the elements grow from the rim to 2 mm (about 2 200), as
     they should have on a cylinder of occt_Ball.brep beside narrow B-spline strips."""
     cyl = Part.makeCylinder(10, 20)
     side = next(i for i, f in enumerate(cyl.Faces, start=1) if type(f.Surface).__name__ == "Cylinder")

@@ -140,7 +140,7 @@ def test_a_quad_with_two_sides_on_one_arc_is_cut_at_its_flat_corner():
 
 def test_straightening_leaves_the_curves_of_faces_it_must_keep():
     """The ear of test_a_folding_ear_corner_gets_straighter_curves_on_both_sides, its
-    side A-B shared with face 2: kept (pipeline._Plan.straighten keeps a neighbour that
+    side A-B shared with face 2: kept (conversion.checking.Checking.straighten keeps a neighbour that
     straightening put out of tolerance), only the ear's own side C-B is straightened."""
     from core.model import ContactModel
     from NagataWB.patches.assemble import straighten_folds

@@ -1,0 +1,364 @@
+# SPDX-License-Identifier: LGPL-2.1-or-later
+"""Patches from a pass's mesh (stage 5): edge nodes put on their faces' exact
+surfaces, gaps ramped across the faces, node normals, shared edges joined, cusp
+and apex elements."""
+import functools
+import math
+
+import numpy as np
+
+from NagataWB.cadinput import faceeval
+from NagataWB.conversion.settings import COMMON_POINT_REACH, RAMP_MIN_GAP
+
+
+class Assembling:
+    """A stage of conversion.plan.Plan, on its state (see the module)."""
+
+    # ------------------------------------------------------------ patches
+    def assemble(self, mesh, assemble):
+        from NagataWB.verification import bspline
+        nodes = self._nodes_on_faces(mesh)
+        self.turned_normals = 0
+        extra_nodes = []
+        asm_faces = []
+        for fi, info in enumerate(self.infos, start=1):
+            if fi not in mesh.faces:
+                continue                  # no route meshed it: left out, reported failed
+            fm = mesh.faces[fi]
+            face = self.faces[fi - 1]
+            tri = np.asarray(fm.tri, np.int64).reshape(-1, 3)
+            quad = np.asarray(fm.quad, np.int64).reshape(-1, 4)
+            ids = np.asarray(fm.node_ids, np.int64)
+            uv = np.asarray(fm.node_uv, float).reshape(-1, 2)
+            quad_uv = np.asarray(fm.quad_uv, float).reshape(-1, 4, 2)
+            if info.kind == "cone" and len(tri):
+                tri, quad, quad_uv = _apex_quads(info.surface, nodes, tri, quad, quad_uv,
+                                                 np.asarray(fm.tri_uv, float).reshape(-1, 3, 2), self.size)
+            if self.sizings[fi].element == "tri" and info.kind != "sphere" and len(quad):
+                centres, centre_uv = self._quad_centres(face, info, nodes, quad, quad_uv)
+                first = len(nodes) + sum(len(e) for e in extra_nodes)
+                cid = np.arange(first, first + len(quad))
+                extra_nodes.append(centres)
+                # four triangles around the centre, counter-clockwise like the quad
+                tri = np.concatenate([tri] + [np.stack([quad[:, k], quad[:, (k + 1) % 4], cid], axis=1)
+                                              for k in range(4)])
+                tri = tri[(tri[:, 0] != tri[:, 1])]   # the collapsed side of an apex quad
+                quad = quad[:0]
+                ids = np.concatenate([ids, cid])
+                uv = np.concatenate([uv, centre_uv])
+            if fi in self.cusps:
+                at_cusp = np.zeros(len(nodes) + sum(len(e) for e in extra_nodes), bool)
+                corner_nodes = nodes[ids[ids < len(nodes)]]
+                for point in self.cusps[fi]:
+                    near = np.linalg.norm(corner_nodes - point, axis=1) <= 1e-7 * self.size
+                    at_cusp[ids[ids < len(nodes)][near]] = True
+                tri, quad = _collapse_corners(tri, quad, at_cusp)
+            asm_faces.append((fi, info, face, ids, uv, tri, quad))
+        if extra_nodes:
+            nodes = np.concatenate([nodes] + extra_nodes)
+        nodes = self._ramp_gaps(nodes, mesh, asm_faces)
+        asm = assemble.Assembly(nodes, self.size)
+        for fi, info, face, ids, uv, tri, quad in asm_faces:
+            # (made only if some node needs its foot: see face_node_normals)
+            reference = functools.partial(self._numpy_reference, fi) \
+                if info.surface is None and bspline.supports(face.Surface) else None
+            normals = assemble.face_node_normals(face, info, nodes[ids], uv, reference=reference)
+            apex = set()
+            if info.surface is None:
+                # (recognised surfaces give their own normals, defined everywhere they are)
+                self.turned_normals += assemble.turned_node_normals(face, ids, uv, normals, (tri, quad))
+                poles = mesh.faces[fi].pole_nodes
+                if len(poles):
+                    # a nose: a pole without a tangent plane (wing_fuselage's, 97 deg off);
+                    # its elements become collapsed quads [P, B, C, P], so that each ruling
+                    # keeps its own normal at P (one normal per patch there missed by half
+                    # the patch's turn about the axis: 18 deg at a 0.05 mm ring)
+                    apex = assemble.apex_poles(face, ids, uv, normals, (tri, quad), poles)
+                    if apex:
+                        at_apex = np.zeros(int(ids.max()) + 1, bool)
+                        at_apex[sorted(apex)] = True
+                        tri, quad = _collapse_corners(tri, quad, at_apex)
+            asm.add_face(fi, ids, normals, tri, quad, info.surface, apex_nodes=apex)
+            if fi in self.cusps and len(quad):
+                # the side across a collapsed cusp element is straight: its c would be the
+                # only first-order term of the normal along the collapsed side (see
+                # _collapse_corners); it is as short as the face is narrow there
+                collapsed = quad[quad[:, 0] == quad[:, 3]]
+                for b, c in collapsed[:, 1:3]:
+                    asm.set_straight_edge(b, c)
+        self._join_edges(asm, mesh)
+        model = asm.build(source=self.name, tolerance=self.options.tolerance_dict(), flip=self.options.flip)
+        self.averaged_edges = asm.averaged_edges
+        # a quad with two sides along one curved CAD edge (a free mesh's, a grid's squashed
+        # corner) folds at the node between them: two triangles instead (not beside a
+        # cusp, whose flat elements are the geometry's and converge)
+        self.split_quads = len(assemble.split_inverted_quads(
+            model, {fi for fi in mesh.faces if fi not in self.cusps}))
+        return model
+
+    def _nodes_on_faces(self, mesh):
+        """Mesh nodes, those on CAD edges moved onto all their faces' exact surfaces.
+
+        The mesher puts edge nodes on the CAD edge curve, which a file may store up to
+        its edge tolerance off the faces (4e-3 mm in gmsh_t20_data.step); a node off its
+        surface tilts every patch around it, and refining only makes that worse.  Moved
+        are nodes whose faces are all analytic or evaluated with numpy (B-splines), by at
+        most a few edge tolerances; where the faces meet tangentially and apart, the node
+        goes midway (nearest_common_point), each face's tilt halved."""
+        from core.surfaces import nearest_common_point
+        nodes = np.array(mesh.nodes, float)
+        faces_of, tolerance = {}, {}
+        for ei, ids in mesh.edges.items():
+            faces = self.edge_faces.get(ei, ())
+            tol = self.edges[ei - 1].Tolerance
+            for i in ids:
+                faces_of.setdefault(int(i), set()).update(faces)
+                tolerance[int(i)] = max(tolerance.get(int(i), 0.0), tol)
+        surfaces = {}
+        for f in {f for faces in faces_of.values() for f in faces}:
+            if self.infos[f - 1].surface is not None:
+                surfaces[f] = self.infos[f - 1].surface
+            elif self._numpy_reference(f) is not None:
+                # a B-spline face too, where its edge nodes then lie on all their faces
+                # (below)
+                surfaces[f] = _FootSurface(self._numpy_reference(f))
+        groups = {}
+        for i, faces in faces_of.items():
+            if faces and all(f in surfaces for f in faces):
+                groups.setdefault(tuple(sorted(faces)), []).append(i)
+        # (faces with an edge node whose faces are not all known here: their CAD
+        # edges' offset stands for their nodes', see gap_offset)
+        partial = {f for faces in faces_of.values() if not all(g in surfaces for g in faces) for f in faces}
+        self.edge_node_offsets = {}
+        self.moved_edge_nodes = {}
+        for faces, ids in groups.items():
+            ids = np.array(ids)
+            moved = nearest_common_point(nodes[ids], [surfaces[f] for f in faces])
+            step = np.linalg.norm(moved - nodes[ids], axis=1)
+            limit = 10.0 * np.array([tolerance[i] for i in ids]) + 1e-9 * self.size
+            finite = np.isfinite(moved).all(axis=1)
+            ok = finite & (step <= limit)
+            if any(isinstance(surfaces[f], _FootSurface) for f in faces) and finite.any():
+                # only onto a point of every face: where B-spline faces meet tangentially
+                # and apart, midway put the gap on both (gmsh_SampleCrankshaft4A.stp's
+                # blends lie on their edges, 0.18 mm from the faces beside them: 29 -> 47
+                # failed faces); the edge's own curve keeps it on one
+                off = np.full(len(ids), np.inf)
+                off[finite] = np.max([np.abs(surfaces[f].signed_distance(moved[finite])) for f in faces], axis=0)
+                ok &= off <= 1e-9 * self.size + 1e-3 * step
+                # and near the node: faces meeting at a few degrees and apart meet far
+                # off (there, 0.18 mm apart at 2 deg: 0.57 mm away), and the nodes
+                # slid along the edge onto each other there
+                gap = np.max([np.abs(surfaces[f].signed_distance(nodes[ids])) for f in faces], axis=0)
+                ok &= step <= COMMON_POINT_REACH * gap + 1e-9 * self.size
+            nodes[ids[ok]] = moved[ok]
+            for f in faces:
+                left = np.abs(surfaces[f].signed_distance(nodes[ids]))
+                if f not in partial:
+                    self.edge_node_offsets[f] = max(self.edge_node_offsets.get(f, 0.0),
+                                                    float(np.nanmax(left, initial=0.0)))
+                big = ok & (step > 1e-9 * self.size)
+                if big.any():
+                    n, largest = self.moved_edge_nodes.get(f, (0, 0.0))
+                    self.moved_edge_nodes[f] = (n + int(big.sum()), max(largest, float(step[big].max())))
+        return nodes
+
+    def _face_surface(self, fi):
+        """Face fi's surface with signed_distance and normal on numpy (core.surfaces or
+        _FootSurface), or None."""
+        if self.infos[fi - 1].surface is not None:
+            return self.infos[fi - 1].surface
+        ref = self._numpy_reference(fi)
+        return _FootSurface(ref) if ref is not None else None
+
+    def _ramp_gaps(self, nodes, mesh, asm_faces):
+        """Interior nodes lifted along their normals where the face's edge nodes stay off
+        its surface (a gap in the file that _nodes_on_faces could not close): the lifts
+        are the discrete harmonic extension of the edge nodes' signed offsets over the
+        face's mesh (each interior lift the mean of its neighbours'), so they fall
+        smoothly from a gapped edge to the edges that lie on the face.  A gap taken up by
+        one row of elements tilts them by gap / element (0.18 mm beside 0.09 mm triangles
+        of gmsh_SampleCrankshaft4A.stp turned patches over, 180 deg); spread this way it
+        tilts them by about gap / the face's width, and the distance error stays the
+        gap's, which the edge nodes already have.  Node normals stay the surface's."""
+        from scipy.sparse import coo_matrix
+        from scipy.sparse.linalg import spsolve
+        on_edges = np.zeros(len(nodes), bool)
+        for ids in mesh.edges.values():
+            on_edges[np.asarray(ids, np.int64)] = True
+        self.ramped_nodes = {}
+        for fi, info, face, ids, uv, tri, quad in asm_faces:
+            ids = np.unique(ids)
+            edge, inner = ids[on_edges[ids]], ids[~on_edges[ids]]
+            if not len(edge) or not len(inner):
+                continue
+            surface = self._face_surface(fi)
+            if surface is None:
+                continue
+            off = np.nan_to_num(surface.signed_distance(nodes[edge]), nan=0.0, posinf=0.0, neginf=0.0)
+            if not (np.abs(off) > RAMP_MIN_GAP * self.size).any():
+                continue
+            # the face's mesh edges, in local numbers (edge nodes first)
+            local = np.full(len(nodes), -1, np.int64)
+            local[edge] = np.arange(len(edge))
+            local[inner] = len(edge) + np.arange(len(inner))
+            pairs = [np.stack([el[:, k], el[:, (k + 1) % el.shape[1]]], axis=1)
+                     for el in (np.asarray(tri, np.int64), np.asarray(quad, np.int64)) if len(el)
+                     for k in range(el.shape[1])]
+            pairs = local[np.concatenate(pairs)]
+            pairs = pairs[(pairs[:, 0] != pairs[:, 1]) & (pairs >= 0).all(axis=1)]
+            pairs = np.unique(np.sort(pairs, axis=1), axis=0)
+            n = len(edge) + len(inner)
+            a = coo_matrix((np.ones(2 * len(pairs)), (np.concatenate([pairs[:, 0], pairs[:, 1]]),
+                                                      np.concatenate([pairs[:, 1], pairs[:, 0]]))),
+                           shape=(n, n)).tocsr()
+            degree = np.asarray(a.sum(axis=1)).ravel()
+            b = len(edge)
+            if (degree[b:] == 0).any():
+                continue             # (a node in no element: no mean to take)
+            laplacian = (coo_matrix((degree[b:], (np.arange(n - b), np.arange(n - b))), shape=(n - b, n - b))
+                         - a[b:, b:]).tocsc()
+            lift = spsolve(laplacian, a[b:, :b] @ off)
+            lift = np.atleast_1d(np.asarray(lift, float))
+            if not np.isfinite(lift).all():
+                continue
+            normal = surface.normal(nodes[inner])
+            good = np.isfinite(normal).all(axis=1) & (np.abs(lift) > RAMP_MIN_GAP * self.size)
+            nodes[inner[good]] += lift[good, None] * normal[good]
+            self.ramped_nodes[fi] = int(good.sum())
+        return nodes
+
+    def _quad_centres(self, face, info, nodes, quad, quad_uv):
+        """Centre nodes of quads on the exact face (for the 4-triangle split); quad_uv is
+        (Q, 4, 2), continuous within each element across seams."""
+        cuv = quad_uv.reshape(-1, 4, 2).mean(axis=1)
+        if info.surface is not None:
+            pts = info.surface.foot(nodes[quad].mean(axis=1))
+        else:
+            pts = faceeval.values(face, cuv)
+        return pts, cuv
+
+    def _join_edges(self, asm, mesh):
+        """Smooth CAD edges share averaged normals; sharp ones get tangent-based curves."""
+        smooth_deg = self.smooth_deg
+        self.sharp_edges = []
+        for ei, faces in self.edge_faces.items():
+            ids = mesh.edges.get(ei)
+            faces = [f for f in faces if f in mesh.faces]      # (not a face left out)
+            if ids is not None and len(ids) >= 2 and len(self.edge_faces[ei]) == 1 and faces:
+                edge = self.edges[ei - 1]
+                if type(edge.Curve).__name__ != "Line" and self.infos[faces[0] - 1].kind == "plane":
+                    # a plane's free curved edge is its outline: its curve follows the
+                    # edge's tangents (the plane's one normal alone would make chords; on a
+                    # curved face the normals already bend the curve along the surface)
+                    tangents = _edge_tangents(edge, asm.nodes[np.asarray(ids)])
+                    for k in range(len(ids) - 1):
+                        asm.set_sharp_edge(ids[k], ids[k + 1], tangents[k], tangents[k + 1])
+                continue
+            if ids is None or len(ids) < 2 or len(faces) < 2:
+                continue
+            worst = 0.0
+            for a in range(len(faces)):
+                for b in range(a + 1, len(faces)):
+                    worst = max(worst, asm.join_smooth_edge(ids, faces[a], faces[b], smooth_deg))
+            if worst < smooth_deg:
+                continue
+            self.sharp_edges.append(ei)
+            edge = self.edges[ei - 1]
+            tangents = _edge_tangents(edge, asm.nodes[np.asarray(ids)])
+            surfaces = [self.infos[f - 1].surface for f in faces]
+            if len(faces) == 2 and all(s is not None for s in surfaces):
+                # the line where both exact surfaces meet: a file's edge curve may stand off
+                # them by its tolerance and lean by as much, which no refinement removes
+                pts = asm.nodes[np.asarray(ids)]
+                line = np.cross(surfaces[0].normal(pts), surfaces[1].normal(pts))
+                norm = np.linalg.norm(line, axis=1)
+                crossing = norm > math.sin(math.radians(2.0))
+                line = line / np.where(crossing, norm, 1.0)[:, None]
+                line *= np.where(np.einsum("ij,ij->i", line, tangents) < 0, -1.0, 1.0)[:, None]
+                # only a correction: not where the normals are undefined (a cone apex)
+                crossing &= np.einsum("ij,ij->i", line, tangents) > math.cos(math.radians(5.0))
+                tangents = np.where(crossing[:, None], line, tangents)
+            for k in range(len(ids) - 1):
+                asm.set_sharp_edge(ids[k], ids[k + 1], tangents[k], tangents[k + 1])
+
+
+class _FootSurface:
+    """A free-form face as core.surfaces.nearest_common_point takes a surface: the unit
+    normal at each point's foot and the signed distance along it (numpy feet of a
+    verify.FaceReference; the feet of the last points asked are kept, as both are asked
+    of the same points in turn)."""
+
+    def __init__(self, reference):
+        self.reference = reference
+        self._last = None
+
+    def _feet(self, x):
+        x = np.asarray(x, float)
+        if self._last is None or self._last[0].shape != x.shape or not np.array_equal(self._last[0], x):
+            _, _, foot, normal, _ = self.reference.foot(x)
+            self._last = (x.copy(), normal, np.einsum("ij,ij->i", x - foot, normal))
+        return self._last
+
+    def normal(self, x):
+        return self._feet(x)[1]
+
+    def signed_distance(self, x):
+        return self._feet(x)[2]
+
+
+def _apex_quads(cone, nodes, tri, quad, quad_uv, tri_uv, size):
+    """Triangles with a corner at a cone apex become collapsed quads [P, B, C, P] (the
+    apex node twice), so that each ruling keeps its own generator normal at the apex."""
+    _, rho, _ = cone._cyl_coords(nodes[tri])
+    at_apex = rho < 1e-9 * size
+    sel = at_apex.sum(axis=1) == 1
+    if not sel.any():
+        return tri, quad, quad_uv
+    k = np.argmax(at_apex[sel], axis=1)
+    new_quads, new_uv = _collapsed(tri[sel], k), _collapsed(tri_uv[sel], k)
+    return tri[~sel], np.concatenate([quad, new_quads]), np.concatenate([quad_uv, new_uv])
+
+
+def _collapsed(tri, k):
+    """Triangles [., ., .] (T, 3, ...) as collapsed quads [P, B, C, P] with P their corner k
+    (T,), in the triangles' own cyclic order; works on node ids and on per-corner data."""
+    rows = np.arange(len(tri))
+    p, b, c = (tri[rows, (k + i) % 3] for i in range(3))
+    return np.stack([p, b, c, p], axis=1)
+
+
+def _collapse_corners(tri, quad, at_corner):
+    """Elements with a corner P at a cusp (at_corner[P]) become collapsed quads [P, B, C, P].
+
+    At a cusp both of the element's sides leave P along one tangent, so a patch with a
+    corner there has no defined normal near P (x_u and x_v are parallel); the collapsed
+    quad takes its normal along P from the secant across the face instead.  A quad
+    [P, B, C, D] is split along B-D first: triangle [B, C, D] and collapsed [P, B, D, P]."""
+    tri_hit = at_corner[tri].any(axis=1) if len(tri) else np.zeros(0, bool)
+    quad_hit = at_corner[quad].any(axis=1) if len(quad) else np.zeros(0, bool)
+    if not tri_hit.any() and not quad_hit.any():
+        return tri, quad
+    new_tri = [tri[~tri_hit]]
+    new_quad = [quad[~quad_hit], _collapsed(tri[tri_hit], np.argmax(at_corner[tri[tri_hit]], axis=1))]
+    for q in quad[quad_hit]:
+        if q[0] == q[3] or q[1] == q[2]:
+            new_quad.append(q[None])      # already collapsed (a cone apex)
+            continue
+        k = int(np.argmax(at_corner[q]))
+        p, b, c, d = (q[(k + j) % 4] for j in range(4))
+        new_tri.append(np.array([[b, c, d]]))
+        new_quad.append(np.array([[p, b, d, p]]))
+    return (np.concatenate(new_tri).astype(np.int64).reshape(-1, 3),
+            np.concatenate(new_quad).astype(np.int64).reshape(-1, 4))
+
+
+def _edge_tangents(edge, points):
+    """Unit tangents of a CAD edge at points on it (exact, from its curve)."""
+    import FreeCAD
+    out = np.empty((len(points), 3))
+    for k, p in enumerate(points):
+        t = edge.tangentAt(edge.Curve.parameter(FreeCAD.Vector(*p)))
+        out[k] = (t.x, t.y, t.z)
+    n = np.linalg.norm(out, axis=1, keepdims=True)
+    return np.divide(out, n, out=np.zeros_like(out), where=n > 0)
