@@ -8,7 +8,7 @@ import math
 import numpy as np
 
 from NagataWB.cadinput import faceeval
-from NagataWB.conversion.settings import COMMON_POINT_REACH, RAMP_MIN_GAP
+from NagataWB.conversion.settings import COMMON_POINT_REACH, COMMON_POINT_SPACING, RAMP_MIN_GAP
 
 
 class Assembling:
@@ -108,12 +108,19 @@ class Assembling:
         from core.surfaces import nearest_common_point
         nodes = np.array(mesh.nodes, float)
         faces_of, tolerance = {}, {}
+        # each edge node's distance to the nearest node beside it along its edges
+        spacing = np.full(len(nodes), np.inf)
         for ei, ids in mesh.edges.items():
             faces = self.edge_faces.get(ei, ())
             tol = self.edges[ei - 1].Tolerance
             for i in ids:
                 faces_of.setdefault(int(i), set()).update(faces)
                 tolerance[int(i)] = max(tolerance.get(int(i), 0.0), tol)
+            ids = np.asarray(ids, np.int64)
+            if len(ids) >= 2:
+                seg = np.linalg.norm(np.diff(nodes[ids], axis=0), axis=1)
+                np.minimum.at(spacing, ids[:-1], seg)
+                np.minimum.at(spacing, ids[1:], seg)
         surfaces = {}
         for f in {f for faces in faces_of.values() for f in faces}:
             if self.infos[f - 1].surface is not None:
@@ -151,6 +158,10 @@ class Assembling:
                 # slid along the edge onto each other there
                 gap = np.max([np.abs(surfaces[f].signed_distance(nodes[ids])) for f in faces], axis=0)
                 ok &= step <= COMMON_POINT_REACH * gap + 1e-9 * self.size
+                # and by less than a share of the spacing beside it: a node moved further
+                # can pass its neighbours (gmsh_mesh_T106_V3.step, sewn at 0.73 mm: two
+                # B-spline planes' patches turned over, 180 deg)
+                ok &= step <= COMMON_POINT_SPACING * spacing[ids]
             nodes[ids[ok]] = moved[ok]
             for f in faces:
                 left = np.abs(surfaces[f].signed_distance(nodes[ids]))

@@ -15,6 +15,8 @@ FOLD_DEG = 30.0
 # a B-spline face's edge node is moved onto the point all its faces share only within
 # this many times its largest distance from them (_nodes_on_faces)
 COMMON_POINT_REACH = 3.0
+# ... and by at most this share of the spacing to the nodes beside it along its edges
+COMMON_POINT_SPACING = 0.2
 # gaps between a face and its edge nodes under this share of the part's size are left
 # alone (_ramp_gaps), and interior lifts under it are not made
 RAMP_MIN_GAP = 1e-7

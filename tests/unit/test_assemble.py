@@ -158,3 +158,37 @@ def test_straightening_leaves_the_curves_of_faces_it_must_keep():
         assert np.array_equal(cc[0, 2], cc[1, 0])
         assert np.array_equal(cc[1, 0], c[1, 0]) == bool(keep)
         assert patches["tri"].tolist() == [True, not keep]
+
+
+def test_a_cusp_quads_sides_at_its_corner_are_made_straight_on_both_faces():
+    """A collapsed quad [P, B, C, P] at a cusp whose sides P-B and C-P both leave P along
+    one tangent (their curves bend so): its patch has no normal at P.  straighten_cusp_sides
+    makes those two sides straight, on the neighbour's triangle across P-C too (one curve
+    per mesh edge); the side B-C and the neighbour's other sides keep theirs, and a cusp
+    quad of another face is left alone."""
+    from core.model import ContactModel
+    from NagataWB.patches.assemble import straighten_cusp_sides
+    # P at the origin, B and C 10 along x, 1 apart in y; D beyond C for the neighbour
+    nodes = np.array([[0.0, 0.0, 0.0], [10.0, 0.0, 0.0], [10.0, 1.0, 0.0], [10.0, 3.0, 0.0]])
+    model = ContactModel(nodes)
+    up = np.tile([0.0, 0.0, 1.0], (1, 4, 1))
+    c = np.zeros((1, 4, 3))
+    c[0, 0] = [0.0, -0.5, 0.0]      # P-B: curve c of the quad's edge slot 0 (0, 1)
+    c[0, 1] = [0.3, 0.0, 0.0]       # B-C
+    c[0, 2] = [0.0, 0.5, 0.0]       # C-P, slot 2 is (3, 2): P to C
+    model.add_patches("quad", [[0, 1, 2, 0]], up, c, 1)
+    tc = np.zeros((1, 3, 3))
+    tc[0, 0] = [0.0, 0.5, 0.0]      # P-C on the neighbour (slot 0: (0, 1))
+    tc[0, 1] = [0.2, 0.0, 0.0]      # C-D
+    model.add_patches("tri", [[0, 2, 3]], np.tile([0.0, 0.0, 1.0], (1, 3, 1)), tc, 2)
+    n, changed = straighten_cusp_sides(model, {0}, {1})
+    q, t = model.blocks["quad"]["c"], model.blocks["tri"]["c"]
+    assert n == 2 and changed["quad"].all() and changed["tri"].all()
+    assert np.array_equal(q[0, 0], [0, 0, 0]) and np.array_equal(q[0, 2], [0, 0, 0])
+    assert np.array_equal(q[0, 1], [0.3, 0.0, 0.0]) and np.array_equal(t[0, 1], [0.2, 0.0, 0.0])
+    assert np.array_equal(t[0, 0], [0, 0, 0])
+    # the flat element P, B, C: a normal at P, the plane's
+    normal = model.patches("quad", 1).position_normal(np.array([1e-6]), np.array([0.5]))[1]
+    assert abs(normal[0, 0, 2]) > 1.0 - 1e-9, normal
+    # not a face asked for: nothing changes
+    assert straighten_cusp_sides(model, {0}, {3})[0] == 0
