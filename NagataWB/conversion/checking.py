@@ -41,7 +41,8 @@ class Checking:
                 failing[fi] = math.inf
                 continue
             else:
-                per_kind, maxima = verify.measure_face(model, fi, ref, freeform=info.surface is None)
+                per_kind, maxima = verify.measure_face(model, fi, ref, freeform=info.surface is None,
+                                                       fine=self.plane_maps.get(fi) is not None)
                 self.patch_measures[fi] = per_kind
                 if fi in self.size_maps or fi in self.metric_faces:
                     ratios = verify.patch_ratios(per_kind, opt.tolerance_dict())
@@ -85,7 +86,8 @@ class Checking:
             if _worst_ratio(maxima, self.options) <= 1.0:
                 # (the other patches were searched only near the old maxima: a face that
                 # now passes is measured whole before it is called ok)
-                self.patch_measures[fi], maxima = verify.measure_face(model, fi, ref, freeform=freeform)
+                self.patch_measures[fi], maxima = verify.measure_face(
+                    model, fi, ref, freeform=freeform, fine=self.plane_maps.get(fi) is not None)
             self.measured[fi] = maxima
             self.measured_key[fi] = _face_patch_key(model, fi)
 

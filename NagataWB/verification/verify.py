@@ -494,17 +494,20 @@ def face_maxima(per_kind):
     return maxima
 
 
-def measure_face(model, face_index, reference, freeform=False):
+def measure_face(model, face_index, reference, freeform=False, fine=False):
     """Per-patch errors of one CAD face's patches: {kind: PatchErrors} and the face maxima.
     Collapsed quads [P, B, C, P] (at a cusp corner or an apex) are measured again with the
     finer search: their largest error sits at the collapsed corner, where the default one
-    missed it (0.05 against 3.2 deg on a cylinder of gmsh_917_fusee.stp)."""
+    missed it (0.05 against 3.2 deg on a cylinder of gmsh_917_fusee.stp).  fine: every
+    patch with the finer search (long triangles of a free-form face laid out by its
+    curvature: the default one found 0.0987 deg on a face of uchannel1_default.step where
+    the finer one finds 0.130)."""
     per_kind = {}
     for kind in model.KINDS:
         patches = model.patches(kind, face_index)
         if len(patches) == 0:
             continue
-        per_kind[kind] = _measure(patches, reference, freeform)
+        per_kind[kind] = _measure(patches, reference, freeform, fine=fine)
     if "quad" in per_kind:
         b = model.blocks["quad"]
         conn = b["conn"][b["face"] == face_index]
