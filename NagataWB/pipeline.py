@@ -239,7 +239,7 @@ def convert(source, options=None, name=None):
     # patches of faces measured folded that fold because of their curves get straighter
     # ones, measured again
     folded = plan.folded()
-    plan.straightened_edges = plan.straighten(model, folded, assemble, verify) if folded else 0
+    plan.straightened_edges = plan.straighten(model, folded, assemble, verify)
     gap, boundary, nonmanifold = verify.edge_gaps(model)
     bad_orient, worst_orient = verify.orientation_errors(model)
     timer.lap("verify")

@@ -7,7 +7,7 @@ import time
 
 import numpy as np
 
-from NagataWB.conversion.settings import APEX_RADIAL_FLOOR, FOLD_DEG
+from NagataWB.conversion.settings import APEX_RADIAL_FLOOR, CUSP_STRAIGHTEN_DEG, FOLD_DEG
 
 
 class Checking:
@@ -105,19 +105,23 @@ class Checking:
         an OCC-triangulated disc's ear unfolded costs the cone beside it 1.2 deg, and a
         patch turned over is the worse miss)."""
         done = 0
-        cusp_faces = {fi for fi in folded if fi in self.cusps}
+        # first the sides at the cusp corners of collapsed quads, on the cusp faces whose
+        # patches turn by over CUSP_STRAIGHTEN_DEG (folded or not: their error sits at the
+        # corner and does not fall with refinement)
+        cusp_faces = {fi for fi in self.cusps if (self.measured.get(fi, {}).get("max_normal_deg") or 0.0)
+                      > CUSP_STRAIGHTEN_DEG}
         if cusp_faces:
-            # first the sides at the cusp corners of the folded faces' collapsed quads
             from scipy.spatial import cKDTree
             points = np.array([p for fi in sorted(cusp_faces) for p in self.cusps[fi]], float)
             d, k = cKDTree(model.nodes).query(points)
             cusp_nodes = set(k[d <= 1e-7 * self.size].tolist())
-            n, _ = self._straighten_step(model, folded, verify, lambda: assemble.straighten_cusp_sides(
-                model, cusp_nodes, cusp_faces))
+            n, _ = self._straighten_step(model, folded | cusp_faces, verify,
+                                         lambda: assemble.straighten_cusp_sides(model, cusp_nodes, cusp_faces),
+                                         cap_deg=CUSP_STRAIGHTEN_DEG)
             done += n
             folded = {fi for fi in folded if (self.measured.get(fi, {}).get("max_normal_deg") or 0.0) > FOLD_DEG}
-            if not folded:
-                return done
+        if not folded:
+            return done
         keep = set()
         for _ in range(4):
             n, harmed = self._straighten_step(model, folded, verify,
@@ -127,11 +131,13 @@ class Checking:
             keep |= harmed
         return done
 
-    def _straighten_step(self, model, folded, verify, change):
+    def _straighten_step(self, model, folded, verify, change, cap_deg=None):
         """One straightening, change() (in place on the model's curves: (mesh edges
         changed, {kind: mask of the patches changed})), its patches measured again; undone
         if it put a face that met the tolerance out of it, unless a folded face beside
-        that one no longer folds.  Returns (mesh edges changed and kept, faces harmed)."""
+        that one no longer folds, and in any case if it turned a face other than `folded`'s
+        by more than cap_deg where it was not before.  Returns (mesh edges changed and
+        kept, faces harmed)."""
         saved_c = {k: b["c"].copy() for k, b in model.blocks.items()}
         n, changed = change()
         if not n:
@@ -145,6 +151,11 @@ class Checking:
         unfolded = {fi for fi in folded if (self.measured.get(fi, {}).get("max_normal_deg") or 0.0) <= FOLD_DEG}
         harmed = {fi for fi in passed if _worst_ratio(self.measured[fi], self.options) > 1.0
                   and not any(set(self.face_edges[fi]) & set(self.face_edges[f]) for f in unfolded)}
+        if cap_deg is not None:
+            def turn(m):
+                return (m or {}).get("max_normal_deg") or 0.0
+            harmed |= {fi for fi in touched if fi not in folded and turn(self.measured.get(fi)) > cap_deg
+                       and turn(self.measured.get(fi)) > turn(saved[fi][0])}
         if not harmed:
             return n, set()
         for k, b in model.blocks.items():

@@ -12,6 +12,9 @@ class PassOverTime(Exception):
 BOUNDARY_GAP_SHARE = 0.5
 # a patch normal this far from the surface's is a fold of the patch, not an approximation error
 FOLD_DEG = 30.0
+# a cusp face whose patches turn by more than this gets the sides at its cusp corners
+# straightened at the end (Checking.straighten), folded or not
+CUSP_STRAIGHTEN_DEG = 10.0
 # a B-spline face's edge node is moved onto the point all its faces share only within
 # this many times its largest distance from them (_nodes_on_faces)
 COMMON_POINT_REACH = 3.0
