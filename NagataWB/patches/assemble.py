@@ -57,14 +57,28 @@ def face_node_normals(face, info, points, uv, reference=None):
     back = faceeval.values(face, uv)
     off = np.linalg.norm(back - points, axis=1)
     tol = 1e-7 * max(face.BoundBox.DiagonalLength, 1e-300)
-    away = np.flatnonzero(off > tol)
+    # ... or whose (u, v) lies beyond the face's parameter box (a p-curve running on
+    # into the surface's extension: 0.002 past v = 1 on a B-spline of gmsh_Solid_56.step,
+    # whose normal there was 0.11 deg off the face's own at the node's foot)
+    u0, u1, v0, v1 = face.ParameterRange
+    S = face.Surface
+    beyond = np.zeros(len(uv), bool)
+    for k, (lo, hi, periodic) in enumerate(((u0, u1, S.isUPeriodic()), (v0, v1, S.isVPeriodic()))):
+        if not periodic:
+            slack = 1e-9 * max(abs(hi - lo), 1e-300)
+            beyond |= (uv[:, k] < lo - slack) | (uv[:, k] > hi + slack)
+    away = np.flatnonzero((off > tol) | beyond)
     ref = reference() if reference is not None and len(away) else None
-    feet = ref.feet_from(points[away], uv[away, 0], uv[away, 1]) if ref is not None else None
+    start = uv[away].copy()
+    for k, (lo, hi, periodic) in enumerate(((u0, u1, S.isUPeriodic()), (v0, v1, S.isVPeriodic()))):
+        if not periodic:
+            start[:, k] = np.clip(start[:, k], min(lo, hi), max(lo, hi))   # (the foot is on the face)
+    feet = ref.feet_from(points[away], start[:, 0], start[:, 1]) if ref is not None else None
     if feet is not None:
         # (OCC's Surface.parameter costs some 3.6 ms a node on a B-spline: 136 of
         # occt_linkrods.step's 183 s went there, its faces' edges off their surfaces)
         u, v, foot = feet
-        better = np.linalg.norm(foot - points[away], axis=1) < off[away]
+        better = (np.linalg.norm(foot - points[away], axis=1) < off[away]) | beyond[away]
         uv[away[better]] = np.stack([u[better], v[better]], axis=1)
         away = away[:0]
     for k in away:
@@ -72,7 +86,7 @@ def face_node_normals(face, info, points, uv, reference=None):
             u, v = face.Surface.parameter(FreeCAD.Vector(*points[k]))
         except Exception:     # OCC finding no projection: keep the p-curve's
             continue
-        if (face.valueAt(u, v) - FreeCAD.Vector(*points[k])).Length < off[k]:
+        if beyond[k] or (face.valueAt(u, v) - FreeCAD.Vector(*points[k])).Length < off[k]:
             uv[k] = (u, v)
     return _unit(faceeval.normals(face, uv, undefined=lambda u, v: _normal_near(face, u, v)))
 
