@@ -103,8 +103,9 @@ class Assembling:
         its edge tolerance off the faces (4e-3 mm in gmsh_t20_data.step); a node off its
         surface tilts every patch around it, and refining only makes that worse.  Moved
         are nodes whose faces are all analytic or evaluated with numpy (B-splines), by at
-        most a few edge tolerances; where the faces meet tangentially and apart, the node
-        goes midway (nearest_common_point), each face's tilt halved."""
+        most ten edge tolerances (nearest_common_point): among analytic faces that meet
+        tangentially and apart, midway (each face's tilt halved); with a B-spline face,
+        only onto a point of all of them near the node (see below)."""
         from core.surfaces import nearest_common_point
         nodes = np.array(mesh.nodes, float)
         faces_of, tolerance = {}, {}
@@ -123,12 +124,9 @@ class Assembling:
                 np.minimum.at(spacing, ids[1:], seg)
         surfaces = {}
         for f in {f for faces in faces_of.values() for f in faces}:
-            if self.infos[f - 1].surface is not None:
-                surfaces[f] = self.infos[f - 1].surface
-            elif self._numpy_reference(f) is not None:
-                # a B-spline face too, where its edge nodes then lie on all their faces
-                # (below)
-                surfaces[f] = _FootSurface(self._numpy_reference(f))
+            surface = self._face_surface(f)
+            if surface is not None:
+                surfaces[f] = surface
         groups = {}
         for i, faces in faces_of.items():
             if faces and all(f in surfaces for f in faces):

@@ -477,17 +477,16 @@ def freeform_metric(face, options, n=MAP_GRID):
     length is the typical element, and the plane map ([x, y, 0, h] rows at the sample
     points inside the face, graded) gives the size each point asks for there, so that an
     isotropic mesh of that plane is anisotropic on the face where its curvature is: long
-    along a blend, short across it.  The size along u is the circle law's (and the
-    curvature gradient's, as in freeform_size_map) for the rate at which the normal turns
-    along u, |dn/du| / |S_u| (twist included), and the change of the curvature along u,
-    the same along v; their parametric steps are h_u / |S_u| and h_v / |S_v|.  patches: the triangles that layout has, about.
-    None where the surface is not evaluated with numpy (bspline.supports), has too few
-    regular points inside the face, or too little gain over the isotropic 3D size map
-    (FREEFORM_METRIC_GAIN); such faces keep that map.  Of the
-    anisotropic layout and the isotropic one in the same kind of plane, the one with
-    fewer patches is taken.  (One
-    size from the larger principal curvature everywhere put 0.09 mm triangles along the
-    19 mm of a crankshaft's free-form blend, whose radius asks for that across it only.)"""
+    along a blend, short across it.  The size along u is the circle law's for the rate at
+    which the normal turns along u, |dn/du| / |S_u| (twist included), and the gradient
+    term's (freeform_sizes) for the change of the curvature along u; the same along v;
+    their parametric steps are h_u / |S_u| and h_v / |S_v|.  Of that layout and the
+    isotropic one in such a plane, the one with fewer patches is taken.  patches: the
+    triangles it has, about.  None where the surface is not evaluated with numpy
+    (bspline.supports), has too few regular points inside the face, or gains too little
+    over the isotropic 3D size map (FREEFORM_METRIC_GAIN); such faces keep that map.
+    (One size from the larger principal curvature everywhere put 0.09 mm triangles along
+    the 19 mm of a crankshaft's free-form blend, whose radius asks for that across it.)"""
     from NagataWB.verification import bspline
     if not bspline.supports(face.Surface):
         return None
@@ -634,7 +633,8 @@ def refine_size_map(size_map, patch_centres, patch_ratio, order=3.0, max_factor=
     """A size map refined where the last mesh missed: every patch whose worst tolerance
     ratio exceeds 1 asks for sizes ratio^(1/order) smaller (on canonical faces errors fall
     like h^3 for the normal, h^4 for the radial error; free-form patches' normal error as
-    h^2, but the pipeline keeps 3, see conversion.settings.MAP_ORDER; at most max_factor per pass)
+    h^2, but the pipeline keeps 3, see conversion.settings.MAP_ORDER; at most max_factor
+    per pass)
     within `reach` times the local size of its centre; the map elsewhere is left as it
     was.  The failing
     centres join the map as points of their own (so a map sparser than the patches still
