@@ -646,7 +646,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                             fm = build.from_occ(fi, data, edge_ids, face_plans.get(fi, {}), loops.get(fi))
                         fm.route = named
                         if fi not in cusp_faces:
-                            # (a graded plan is a plane's: conversion.planning.Planning.mesh_plan)
+                            # (a graded plan is a plane's: Planning.mesh_plan)
                             build.check_slivers(fi, fm, candidates,
                                                 plane=bool(face_plans.get(fi, {}).get("grading")
                                                            or face_plans.get(fi, {}).get("flat")),
@@ -1021,8 +1021,8 @@ class _FaceBuilder:
         plane_map = fp.get("plane_size_map") if job["route"] != "occ" and route.startswith("plane") else None
         if plane_map is not None:
             # sizes at points of the scaled (u, v) plane itself (a face refined locally in
-            # its rule's metric, conversion.refinement.Refining.refine_locally; a free-form face laid out
-            # by its curvature, sizing.freeform_metric)
+            # its rule's metric, conversion.refinement.Refining.refine_locally; a
+            # free-form face laid out by its curvature, sizing.freeform_metric)
             job["size_map"] = np.asarray(plane_map, float).reshape(-1, 4).tolist()
         elif size_map is not None and len(size_map):
             size_map = np.asarray(size_map, float).reshape(-1, 4)
