@@ -393,11 +393,7 @@ class Planning:
             if fi not in self.cusps and not any(e.Degenerated for e in face.Edges):
                 metric = sizing.freeform_metric(face, self.options)
             self.plane_maps[fi] = metric
-        metric = self.plane_maps[fi]
-        if metric is None:
-            return None
-        su, sv, plane, patches = metric
-        return su, sv, plane, patches
+        return self.plane_maps[fi]
 
     def _plane_map_edge_request(self, fi, ei, fmetric, pts):
         """Elements of an edge of a face laid out by its curvature metric: its span in
@@ -408,10 +404,7 @@ class Planning:
         if (fi, ei) not in self.edge_uv:
             self.edge_uv[(fi, ei)] = sizing.face_parameters(self.faces[fi - 1], pts)
         xy = self.edge_uv[(fi, ei)] * [su, sv]
-        seg = np.linalg.norm(np.diff(xy, axis=0), axis=1)
-        mid = 0.5 * (xy[1:] + xy[:-1])
-        h = sizing.map_sizes(plane, np.column_stack([mid, np.zeros(len(mid))]))
-        return max(1, int(math.ceil(float((seg / h).sum()) - 1e-9)))
+        return sizing.size_map_edge_request(plane, np.column_stack([xy, np.zeros(len(xy))]))
 
     def _map_edge_request(self, ei, smap, pts):
         """Elements of an edge of a size-map face: evenly spaced nodes (the mesher's

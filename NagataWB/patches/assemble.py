@@ -62,18 +62,17 @@ def face_node_normals(face, info, points, uv, reference=None):
     # whose normal there was 0.11 deg off the face's own at the node's foot)
     u0, u1, v0, v1 = face.ParameterRange
     S = face.Surface
+    # (and their feet are searched from (u, v) clamped into the box: the foot is on the face)
     beyond = np.zeros(len(uv), bool)
+    start = uv.copy()
     for k, (lo, hi, periodic) in enumerate(((u0, u1, S.isUPeriodic()), (v0, v1, S.isVPeriodic()))):
         if not periodic:
             slack = 1e-9 * max(abs(hi - lo), 1e-300)
             beyond |= (uv[:, k] < lo - slack) | (uv[:, k] > hi + slack)
+            start[:, k] = np.clip(start[:, k], min(lo, hi), max(lo, hi))
     away = np.flatnonzero((off > tol) | beyond)
     ref = reference() if reference is not None and len(away) else None
-    start = uv[away].copy()
-    for k, (lo, hi, periodic) in enumerate(((u0, u1, S.isUPeriodic()), (v0, v1, S.isVPeriodic()))):
-        if not periodic:
-            start[:, k] = np.clip(start[:, k], min(lo, hi), max(lo, hi))   # (the foot is on the face)
-    feet = ref.feet_from(points[away], start[:, 0], start[:, 1]) if ref is not None else None
+    feet = ref.feet_from(points[away], start[away, 0], start[away, 1]) if ref is not None else None
     if feet is not None:
         # (OCC's Surface.parameter costs some 3.6 ms a node on a B-spline: 136 of
         # occt_linkrods.step's 183 s went there, its faces' edges off their surfaces)
@@ -452,23 +451,11 @@ def straighten_cusp_sides(model, cusp_nodes, faces):
         np.isin(q["face"], list(faces))
     if not mine.any():
         return 0, patches
-    n = len(model.nodes)
-    codes = []
-    for i, j in ((0, 1), (2, 3)):           # P-B and C-P (the sides at P)
-        lo = np.minimum(conn[mine, i], conn[mine, j])
-        hi = np.maximum(conn[mine, i], conn[mine, j])
-        codes.append(lo.astype(np.int64) * n + hi)
-    codes = np.unique(np.concatenate(codes))
-    # the groups of those mesh edges, and every patch side in them
-    side_codes = np.empty(len(where), np.int64)
-    for b, (kind, bconn, _, _, _) in enumerate(built):
-        pairs = TRI_EDGES if kind == "tri" else QUAD_EDGES
-        rows = np.flatnonzero(where[:, 0] == b)
-        i = np.array([pairs[e][0] for e in where[rows, 2]], np.int64)
-        j = np.array([pairs[e][1] for e in where[rows, 2]], np.int64)
-        a_, c_ = bconn[where[rows, 1], i], bconn[where[rows, 1], j]
-        side_codes[rows] = np.minimum(a_, c_).astype(np.int64) * n + np.maximum(a_, c_)
-    hit = np.isin(side_codes, codes)
+    # the mesh edges of their sides P-B and C-P (slots 0 and 2), and every side on them
+    qb = next(b for b, (kind, *_) in enumerate(built) if kind == "quad")
+    mine = np.flatnonzero(mine)
+    at_p = (where[:, 0] == qb) & np.isin(where[:, 1], mine) & np.isin(where[:, 2], (0, 2))
+    hit = np.isin(group, group[at_p])
     values = _gather(built, where[hit])
     curved = np.abs(values).max(axis=1) > 0 if len(values) else np.zeros(0, bool)
     if not curved.any():
