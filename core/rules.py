@@ -197,6 +197,20 @@ def _circle_fraction_ok(alpha, tol, radius):
 def max_half_angle(tol, radius=1.0):
     """Largest half-angle of a Nagata circle element meeting `tol` (bisection on the
     closed forms, which grow monotonically with the half-angle), at most 45 deg."""
+    # (one answer per tolerance and radius: the sizing asks the same thousands of times
+    # a part, 1 ms each)
+    key = (tol.radial_percent, tol.distance, tol.normal_deg, float(radius))
+    if key not in _HALF_ANGLES:
+        if len(_HALF_ANGLES) > 4096:
+            _HALF_ANGLES.clear()      # (a distance tolerance asks at every radius)
+        _HALF_ANGLES[key] = _max_half_angle(tol, radius)
+    return _HALF_ANGLES[key]
+
+
+_HALF_ANGLES = {}
+
+
+def _max_half_angle(tol, radius):
     lo, hi = 0.0, 0.5 * MAX_ELEMENT_ANGLE
     if _circle_fraction_ok(np.array(hi), tol, radius):
         return hi
