@@ -238,6 +238,40 @@ def metric_scales(face, uv):
     return max(su, 1e-3 * big), max(sv, 1e-3 * big)
 
 
+def plane_size_map(face, size_map, su, sv, uv_near):
+    """A 3D size map ([x, y, z, h] rows at points of the face) as sizes in the plane
+    (su u, sv v): [[su u, sv v, 0, h'], ...] at the points' (u, v), h' the size whose
+    image on the face is at most h along both u and v there (the plane's lengths are
+    the face's only where its speeds are su and sv).  A periodic parameter is taken in
+    the period nearest the median of uv_near (the face's boundary (u, v)).  Points that
+    do not project are left out."""
+    import FreeCAD
+    S = face.Surface
+    centre = np.median(np.asarray(uv_near, float), axis=0)
+    u0, u1, v0, v1 = face.ParameterRange
+    hu = 1e-6 * max(abs(u1 - u0), 1e-12)
+    hv = 1e-6 * max(abs(v1 - v0), 1e-12)
+    periods = (S.UPeriod() if S.isUPeriodic() else None, S.VPeriod() if S.isVPeriodic() else None)
+    rows = []
+    for x, y, z, h in np.asarray(size_map, float).reshape(-1, 4):
+        try:
+            u, v = S.parameter(FreeCAD.Vector(x, y, z))
+            uv = [u, v]
+            for k, period in enumerate(periods):
+                if period:
+                    uv[k] += period * round((centre[k] - uv[k]) / period)
+            u, v = uv
+            pu = np.array(tuple(S.value(u + hu, v))) - np.array(tuple(S.value(u - hu, v)))
+            pv = np.array(tuple(S.value(u, v + hv))) - np.array(tuple(S.value(u, v - hv)))
+        except Exception:
+            continue
+        speed_u, speed_v = np.linalg.norm(pu) / (2 * hu), np.linalg.norm(pv) / (2 * hv)
+        if not (speed_u > 0 and speed_v > 0):
+            continue
+        rows.append([su * u, sv * v, 0.0, h * min(su / speed_u, sv / speed_v)])
+    return rows
+
+
 def transfinite_grid(loop, apex=None):
     """A structured grid in (u, v) over a loop of 3 or 4 sides (transfinite interpolation
     of its boundary nodes, which it keeps).  Returns (ids (n0+1, n1+1) with -1 inside,
@@ -270,16 +304,24 @@ def transfinite_grid(loop, apex=None):
     ids = np.full((n0 + 1, n1 + 1), -1, np.int64)
     ids[:, 0], ids[:, -1] = bottom[0], top[0]
     ids[0, :], ids[-1, :] = left[0], right[0]
-    xi = np.linspace(0.0, 1.0, n0 + 1)[:, None, None]
-    eta = np.linspace(0.0, 1.0, n1 + 1)[None, :, None]
-    B, T = bottom[1][:, None, :], top[1][:, None, :]
-    L, R = left[1][None, :, :], right[1][None, :, :]
-    p00, p10, p01, p11 = bottom[1][0], bottom[1][-1], top[1][0], top[1][-1]
-    uv = ((1 - eta) * B + eta * T + (1 - xi) * L + xi * R
-          - ((1 - xi) * (1 - eta) * p00 + xi * (1 - eta) * p10 + (1 - xi) * eta * p01 + xi * eta * p11))
+    uv = coons_uv(bottom[1], top[1], left[1], right[1])
     # the boundary exactly as given
     uv[:, 0], uv[:, -1], uv[0, :], uv[-1, :] = bottom[1], top[1], left[1], right[1]
     return ids, uv
+
+
+def coons_uv(bottom, top, left, right):
+    """(n, m, 2) transfinite (Coons) interpolation of four sides' (u, v): bottom and top
+    (n, 2) along xi, left and right (m, 2) along eta, each at equal steps of its own
+    index, corners shared (bottom[0] = left[0], bottom[-1] = right[0], ...)."""
+    n, m = len(bottom), len(left)
+    xi = np.linspace(0.0, 1.0, n)[:, None, None]
+    eta = np.linspace(0.0, 1.0, m)[None, :, None]
+    B, T = bottom[:, None, :], top[:, None, :]
+    L, R = left[None, :, :], right[None, :, :]
+    p00, p10, p01, p11 = bottom[0], bottom[-1], top[0], top[-1]
+    return ((1 - eta) * B + eta * T + (1 - xi) * L + xi * R
+            - ((1 - xi) * (1 - eta) * p00 + xi * (1 - eta) * p10 + (1 - xi) * eta * p01 + xi * eta * p11))
 
 
 def grid_quads(ids):

@@ -454,6 +454,8 @@ def plan_counts(shape, topo, face_plans, edge_counts, name, cusps=None):
 ROUTES_STRUCTURED = ("grid", "occ", "occ-alt", "plane", "plane-tri", "occ-tri")
 ROUTES_FREE = ("occ", "occ-alt", "plane", "plane-tri", "occ-tri")
 IN_PROCESS = ("grid", "occ-tri")      # routes that need no gmsh
+# a free-form face's grid has no cell whose longest side is over this many times its shortest
+TENSOR_MAX_SIDE_RATIO = 50.0
 # gmsh's other 2D algorithms, tried in turn on the occ-alt route: Delaunay, MeshAdapt
 ALT_ALGORITHMS = (5, 1)
 FACE_TIMEOUT = 30.0      # seconds one face may take in gmsh before it counts as hung
@@ -1028,8 +1030,6 @@ class _FaceBuilder:
             size_map = np.asarray(size_map, float).reshape(-1, 4)
             if job["route"] == "occ":
                 job["size_map"] = size_map.tolist()
-            else:                 # (the plane route has no 3D points: the finest size)
-                job["size"] = float(size_map[:, 3].min()) if not size else min(float(size), float(size_map[:, 3].min()))
         if job["route"] == "occ":
             curves = []
             index_of = edge_index(self.shape)
@@ -1060,6 +1060,16 @@ class _FaceBuilder:
             su = sv = 1.0
             job["flat"] = flat
         job["scales"] = [su, sv]
+        if flat is None and plane_map is None and size_map is not None and len(size_map):
+            # the 3D map at its points' (u, v) in this plane (its finest size all over
+            # the face filled a B-spline band of gmsh_wrenchnut.stp with twice the
+            # triangles gmsh's own route gave it)
+            rows = boundary.plane_size_map(face, size_map, su, sv,
+                                           np.concatenate([lp.uv() for lp in loops]))
+            if rows:
+                job["size_map"] = rows
+            else:
+                job["size"] = float(size_map[:, 3].min()) if not size else min(float(size), float(size_map[:, 3].min()))
         pts, spacing = [], []
         for lp in loops:
             ids = lp.ids()
@@ -1091,6 +1101,18 @@ class _FaceBuilder:
         face = self.faces[fi - 1]
         inner = ids < 0
         xyz = faceeval.values(face, uv[inner])
+        if fp.get("tensor"):
+            # a free-form face's grid of its sides' transfinite map: no sliver cell (one
+            # 0.0008 mm across and 0.65 mm long, on a trimmed blend of gmsh_Solid_56.step,
+            # made a patch turn over); such a face is meshed by the routes after this
+            pts = np.empty(uv.shape[:2] + (3,))
+            pts[~inner] = self.node_xyz(ids[~inner])
+            pts[inner] = xyz
+            a, b = np.linalg.norm(np.diff(pts, axis=0), axis=2), np.linalg.norm(np.diff(pts, axis=1), axis=2)
+            sides = np.stack([a[:, :-1], a[:, 1:], b[:-1, :], b[1:, :]], axis=-1)
+            worst = float((sides.max(axis=-1) / np.maximum(sides.min(axis=-1), 1e-300)).max())
+            if worst > TENSOR_MAX_SIDE_RATIO:
+                raise boundary.BoundaryError("a sliver cell in the grid (sides %.3g times apart)" % worst)
         ids = ids.copy()
         ids[inner] = self._new_nodes(xyz)
         quad = boundary.grid_quads(ids)
