@@ -42,8 +42,10 @@ class Meshing:
         snap = self.before_refine
         for fi in faces:
             self.refinement[fi] = snap["refinement"][fi]
-            if fi in self.size_maps:
+            if fi in snap["size_maps"]:
                 self.size_maps[fi] = snap["size_maps"][fi]
+            elif fi in self.tensor:
+                self.size_maps.pop(fi, None)    # a grid again, as it was
             if fi in snap["plane_maps"]:
                 self.plane_maps[fi] = snap["plane_maps"][fi]
             if fi in snap["metric_maps"]:

@@ -88,11 +88,19 @@ class Plan(Planning, Meshing, Assembling, Checking, Refining, Recording):
         self.size_maps = {fi: None for fi, info in enumerate(infos, start=1)
                           if info.surface is None and fi not in self.swept
                           and fi not in self.left_out}
-        self.unstructured |= set(self.size_maps)
         self.patch_errors = {}   # free-form face -> (patch centres, worst tolerance ratio per patch)
         # free-form face -> (su, sv, plane map) of its curvature metric (sizing.freeform_metric;
         # the map refined where patches miss), None where it has none
         self.plane_maps = {}
+        self.tensor_steps = {}   # (face, refinement) -> its grid's steps (_tensor_layout)
+        self.free_sizings = {}   # such a face -> its free-form sizing (if meshed freely later)
+        self.tensor_geodesic = {}  # (face, side, refinement) -> the side's spacing by its turn in the face
+        # free-form faces of four sides laid out as a grid (Planning._tensor_faces; not in
+        # size_maps, unless meshed freely later)
+        self.tensor = self._tensor_faces()
+        for fi in self.tensor:
+            del self.size_maps[fi]
+        self.unstructured |= set(self.size_maps)
         self.fit_checks = {}     # face -> its fit's deviation, if recognised by fitting (_checked_fit)
         self.metric_faces = set()  # faces the last plan laid out by their rule's metric
         self.aspect_one = set()    # those of them laid out at aspect one (_metric_fits)

@@ -10,7 +10,8 @@ import numpy as np
 from core.surfaces import angle_deg
 from NagataWB.meshing import meshplan
 from NagataWB.conversion.settings import (METRIC_BOUNDARY_SHARE, METRIC_TRI_SIZE, PLANE_GRADING,
-    CHAIN_RATIO, CHAIN_SLACK, FALLBACK_FINER, QUALITY_JUMP, GROW_RATIO)
+    CHAIN_RATIO, CHAIN_SLACK, FALLBACK_FINER, QUALITY_JUMP, GROW_RATIO, TENSOR_SHARE,
+    TENSOR_CORNER_SHARE, TENSOR_MIN_CORNER_DEG)
 
 
 class Planning:
@@ -109,6 +110,163 @@ class Planning:
         return sizing.profile_count(profile)
 
     @staticmethod
+    def _size_map_plan(smap, fmetric=None):
+        """The mesh plan of a free-form face meshed freely by its size map (and laid out
+        by its curvature metric where it has one)."""
+        # no size of its own pushed onto its edges: they follow the map (mesh_plan);
+        # the interior grows from a finer boundary up to the map's sizes (the
+        # boundary's spacing all over filled a flat extrusion of gmsh_part.step with
+        # 10 259 triangles)
+        plan = {"quads": False, "structured": False, "size": None, "size_map": smap,
+                "grow": PLANE_GRADING}
+        if fmetric is not None:
+            # laid out by its curvature in each direction: in (su u, sv v) with the
+            # plane map's sizes (the 3D map for gmsh's own route, a fallback)
+            su, sv, plane, patches = fmetric
+            plan.update({"metric": [su, sv], "plane_size_map": plane.tolist(),
+                         "size": float(plane[:, 3].max()), "estimate": patches,
+                         "freeform_metric": True})
+        return plan
+
+    def _tensor_faces(self):
+        """{face: {edge: ("xi" or "eta", whether it runs the way that parameter grows)}}
+        of the free-form faces laid out as a grid of the transfinite map of their sides
+        (sizing.tensor_steps): one wire of four edges meeting end to end in (u, v), no
+        pole, no cusp nor sharp corner (_tensor_sides), not swept, and the grid needs at
+        most TENSOR_SHARE times the patches of the face's free layout (else it is meshed
+        freely by its size map)."""
+        from NagataWB.meshing import sizing
+        out = {}
+        for fi, info in enumerate(self.infos, start=1):
+            entry = self.topology[fi - 1]
+            face = self.faces[fi - 1]
+            if info.surface is not None or fi in self.swept or fi in self.left_out or fi in self.cusps \
+                    or not entry["structurable"] or len(entry["edges"]) != 4 \
+                    or len(set(entry["edges"])) != 4 or entry["degenerate"]:
+                continue
+            found = self._tensor_sides(fi, entry["edges"])
+            if found is None:
+                continue
+            uv_sides, sides = found
+            layout = self.tensor_steps[(fi, 1.0)] = sizing.tensor_steps(face, uv_sides, self.options)
+            if layout is None:
+                continue
+            (xi, dxi), (eta, deta) = layout
+            along = {"xi": sizing.tensor_count(xi, dxi), "eta": sizing.tensor_count(eta, deta)}
+            if not self._sides_turn_with_grid(fi, sides, along):
+                continue
+            grid = along["xi"] * along["eta"]
+            # (the free layout's maps kept: the face is meshed by them if it is no grid)
+            smap = self.size_maps[fi] = sizing.freeform_size_map(face, info, self.options)
+            free = sizing.size_map_patches(smap, face.Area)
+            metric = self.plane_maps[fi] = sizing.freeform_metric(face, self.options)
+            if metric is not None:
+                free = min(free, metric[3])
+            if grid <= TENSOR_SHARE * free:
+                out[fi] = sides
+        return out
+
+    def _sides_turn_with_grid(self, fi, sides, along):
+        """Whether no side of a grid face turns within the face so much that its spacing
+        by that turn (sizing.geodesic_spacing, kept for the side requests) needs over
+        TENSOR_SHARE times the grid's lines along it: such a side (a blend's edge along a
+        curved path, a thread flank's helix) would crowd its grid all across, and the
+        face is meshed freely instead."""
+        from NagataWB.meshing import sizing
+        for ei, (direction, _) in sides.items():
+            key = (fi, ei, 1.0)
+            if key not in self.tensor_geodesic:
+                self.tensor_geodesic[key] = sizing.geodesic_spacing(
+                    self.edges[ei - 1], self.faces[fi - 1], self.options)
+            profile = self.tensor_geodesic[key]
+            if profile is not None and sizing.profile_count(profile) > TENSOR_SHARE * along[direction]:
+                return False
+        return True
+
+    def _tensor_sides(self, fi, edges):
+        """((bottom, right, top, left) (u, v) of the face's four edges in the transfinite
+        map's directions, {edge: ("xi" or "eta", runs the way it grows)}), or None where
+        the sides do not meet end to end in (u, v) (a seam between them) or two meet at
+        a corner sharper than TENSOR_MIN_CORNER_DEG."""
+        from NagataWB.meshing import sizing
+        face = self.faces[fi - 1]
+        pts = [self.edge_samples.get(ei) for ei in edges]
+        if any(p is None for p in pts):
+            return None
+        # each edge's run along the loop: side 0 towards side 1, the rest end to end
+        flip = [min(np.linalg.norm(pts[0][0] - pts[1][j]) for j in (0, -1)) <
+                min(np.linalg.norm(pts[0][-1] - pts[1][j]) for j in (0, -1))]
+        for k in (1, 2, 3):
+            end = pts[k - 1][0] if flip[k - 1] else pts[k - 1][-1]
+            flip.append(np.linalg.norm(end - pts[k][-1]) < np.linalg.norm(end - pts[k][0]))
+        # no corner sharper than TENSOR_MIN_CORNER_DEG: the grid's cells there collapse
+        # into slivers (on a trimmed blend of gmsh_Solid_56.step, a quad 0.0013 mm wide
+        # whose patch turned over when the grid was refined)
+        runs = [p[::-1] if f else p for p, f in zip(pts, flip)]
+        for k in range(4):
+            into, out = runs[k][-1] - runs[k][-2], runs[(k + 1) % 4][1] - runs[(k + 1) % 4][0]
+            cos = float(np.dot(-into, out) / max(np.linalg.norm(into) * np.linalg.norm(out), 1e-300))
+            if math.degrees(math.acos(max(-1.0, min(1.0, cos)))) < TENSOR_MIN_CORNER_DEG:
+                return None
+        loop_uv = []
+        for ei, f in zip(edges, flip):
+            if (fi, ei) not in self.edge_uv:
+                self.edge_uv[(fi, ei)] = sizing.face_parameters(face, self.edge_samples[ei])
+            uv = self.edge_uv[(fi, ei)]
+            loop_uv.append(uv[::-1] if f else uv)
+        u0, u1, v0, v1 = face.ParameterRange
+        scale = np.array([max(u1 - u0, 1e-300), max(v1 - v0, 1e-300)])
+        for k in range(4):
+            # (a corner whose two sides disagree in (u, v) is across a seam or a period)
+            if np.abs((loop_uv[k][-1] - loop_uv[(k + 1) % 4][0]) / scale).max() > TENSOR_CORNER_SHARE:
+                return None
+        bottom, right, top, left = loop_uv[0], loop_uv[1], loop_uv[2][::-1], loop_uv[3][::-1]
+        sides = {edges[0]: ("xi", not flip[0]), edges[1]: ("eta", not flip[1]),
+                 edges[2]: ("xi", flip[2]), edges[3]: ("eta", flip[3])}
+        return (bottom, right, top, left), sides
+
+    def _tensor_to_free(self, fi):
+        """A face laid out as a grid that is meshed freely from now on (a broken chain, a
+        fold): by its size map, with its free-form sizing back."""
+        self.size_maps.setdefault(fi, None)
+        self.sizings[fi] = self.free_sizings.get(fi, self.sizings[fi])
+
+    def _tensor_layout(self, fi):
+        """((xi, steps), (eta, steps)) of a face laid out as a grid of the transfinite map
+        of its sides, at its refinement (sizing.tensor_steps, once per refinement), or
+        None: not such a face, or meshed freely now (a broken chain, a fold)."""
+        if fi not in self.tensor or fi in self.unstructured:
+            return None
+        from NagataWB.meshing import sizing
+        key = (fi, self.refinement[fi])
+        if key not in self.tensor_steps:
+            uv_sides, _ = self._tensor_sides(fi, self.topology[fi - 1]["edges"])
+            self.tensor_steps[key] = sizing.tensor_steps(self.faces[fi - 1], uv_sides, self.options,
+                                                         self.refinement[fi])
+        return self.tensor_steps[key]
+
+    def _tensor_request(self, fi, ei, layout):
+        """Elements of a side of a face laid out as a grid: nodes spaced as the grid's
+        lines along it (a graded spacing, joined to edge_profiles; the map's parameter
+        is the share of the side's length), as many as the integral of 1 / step."""
+        from NagataWB.meshing import sizing
+        direction, forward = self.tensor[fi][ei]
+        params, steps = layout[0] if direction == "xi" else layout[1]
+        length = float(self.edges[ei - 1].Length)
+        share = params if forward else 1.0 - params
+        order = np.argsort(share)
+        profile = (share[order] * length, np.maximum(steps[order] * length, 1e-12 * length))
+        # and no coarser than the side's turn within the face allows
+        key = (fi, ei, self.refinement[fi])
+        if key not in self.tensor_geodesic:
+            self.tensor_geodesic[key] = sizing.geodesic_spacing(
+                self.edges[ei - 1], self.faces[fi - 1], self.options, self.refinement[fi])
+        if self.tensor_geodesic[key] is not None:
+            profile = _merge_profile(profile, self.tensor_geodesic[key])
+        self.edge_profiles[ei] = _merge_profile(self.edge_profiles.get(ei), profile)
+        return max(sizing.profile_count(profile), sizing.tensor_count(params, steps))
+
+    @staticmethod
     def _across(p, q, ext):
         """How far apart p and q are across the sweep: their distance off one line along
         an extrusion's direction, or off one circle about a revolution's axis (their
@@ -154,10 +312,13 @@ class Planning:
         face_plans = {}
         self.own_requests = own = {}     # (face, edge) -> what the face's own rule asks
         for fi, info in enumerate(self.infos, start=1):
+            if fi in self.tensor and fi in self.unstructured:
+                self._tensor_to_free(fi)
             sz = self.sizings[fi]
-            steps = {} if fi in self.swept else \
+            tensor = self._tensor_layout(fi)
+            steps = {} if fi in self.swept or tensor is not None else \
                 {k: v / self.refinement[fi] for k, v in sizing.face_steps(info, sz).items()}
-            smap = self._size_map(fi) if fi in self.size_maps else None
+            smap = self._size_map(fi) if fi in self.size_maps and tensor is None else None
             fmetric = self._freeform_metric(fi) if smap is not None else None
             ext = self.swept.get(fi)
             for ei in self.face_edges[fi]:
@@ -167,6 +328,8 @@ class Planning:
                 if ext is not None:
                     n = 1 if ei in ext["generators"] and ext["kind"] == "extrusion" \
                         else self._profile_request(fi, ei)
+                elif tensor is not None:
+                    n = self._tensor_request(fi, ei, tensor)
                 elif smap is None:
                     n = self._edge_request(fi, ei, info, steps, pts)
                 elif fmetric is not None:
@@ -187,20 +350,7 @@ class Planning:
             if fi in self.unstructured:
                 self._try_metric(fi, face_plans)
             if smap is not None:
-                # no size of its own pushed onto its edges: they follow the map (above);
-                # the interior grows from a finer boundary up to the map's sizes (on the
-                # parameter plane's route, which takes the map's smallest size, the
-                # boundary's spacing filled a flat extrusion of gmsh_part.step with
-                # 10 259 triangles)
-                face_plans[fi] = {"quads": False, "structured": False, "size": None, "size_map": smap,
-                                  "grow": PLANE_GRADING}
-                if fmetric is not None:
-                    # laid out by its curvature in each direction: in (su u, sv v) with the
-                    # plane map's sizes (the 3D map for gmsh's own route, a fallback)
-                    su, sv, plane, patches = fmetric
-                    face_plans[fi].update({"metric": [su, sv], "plane_size_map": plane.tolist(),
-                                           "size": float(plane[:, 3].max()), "estimate": patches,
-                                           "freeform_metric": True})
+                face_plans[fi] = self._size_map_plan(smap, fmetric)
             if ext is not None:
                 # a grid (the tri policy splits its quads as on a cylinder); meshed freely
                 # only as a fallback, no finer than its boundary
@@ -209,6 +359,19 @@ class Planning:
                                   "structured": not free, "size": None}
                 self.sizings[fi] = dataclasses.replace(self.sizings[fi], counts={
                     "profile": max(own.get((fi, e), 1) for e in ext["profiles"]), "sweep": 1})
+            if tensor is not None:
+                # a grid of its (u, v), quads (the tri policy splits them, as on a cylinder)
+                face_plans[fi] = {"quads": True, "structured": True, "size": None, "tensor": True}
+                self.free_sizings.setdefault(fi, self.sizings[fi])
+                (xi, dxi), (eta, deta) = tensor
+                self.sizings[fi] = dataclasses.replace(
+                    self.sizings[fi], element="tri" if self.options.elements == "tri" else "quad",
+                    counts={"xi": sizing.tensor_count(xi, dxi), "eta": sizing.tensor_count(eta, deta)},
+                    rule="free-form grid (the transfinite map of its four sides): each line "
+                         "spaced by the smallest step along it that the face asks, by SEED.md "
+                         "4's circle law for the turn of the normal along it, with the "
+                         "free-form gradient terms; its sides no coarser than their turn "
+                         "within the face allows at the radial tolerance")
             if info.kind == "plane" and fi in self.unstructured:
                 # a plane is exact with any mesh: its boundary nodes as the neighbours need
                 # them, the interior growing away from them (recombined quads are exact
@@ -412,7 +575,9 @@ class Planning:
         mean count (sizing.size_map_edge_request, the integral of 1 / size) the edge's
         most curved stretch would be coarser than the map asks there.  (Nodes graded by
         the map through edge_profiles, tried on models.bspline_sheet, made its passes
-        grow 9 602 -> 31 470 patches in three refinements: not used until understood.)"""
+        grow 9 602 -> 31 470 patches in three refinements; graded only beside grids,
+        they sent the faces of gmsh_Top.brep to the parameter plane's route, where
+        B-spline faces folded by 55 deg: not used until understood.)"""
         from NagataWB.meshing import sizing
         h = sizing.map_sizes(smap, pts)
         return max(1, int(math.ceil(self.edges[ei - 1].Length / float(h.min()) - 1e-9)))
@@ -465,6 +630,11 @@ class Planning:
                 if self.options.elements != "quad" and self.infos[fi - 1].kind != "plane":
                     face_plans[fi]["quads"] = False
                 self._try_metric(fi, face_plans)
+                if fi in self.tensor:
+                    # a grid no more: its size map (its edges keep the grid's spacing
+                    # this pass)
+                    self._tensor_to_free(fi)
+                    face_plans[fi] = self._size_map_plan(self._size_map(fi))
                 if self.infos[fi - 1].kind == "plane":
                     face_plans[fi].update(quads=self.options.elements != "tri", size=None,
                                           grading=PLANE_GRADING)

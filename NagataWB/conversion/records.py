@@ -25,9 +25,12 @@ class Recording:
                 # a free curved face laid out in its (u, v) by its rule's steps (or at
                 # aspect one, its boundary too fine for the rule's anisotropy)
                 # (a free-form face by its curvature in each direction: freeform_metric)
+                # (a four-sided free-form face as a grid of its sides' transfinite map:
+                # Planning._tensor_faces)
                 "layout": ("curvature metric" if self.plane_maps.get(fi) is not None
                            else "rule metric, aspect one" if fi in self.aspect_one else "rule metric")
-                if fi in self.metric_faces else None,
+                if fi in self.metric_faces else
+                "free-form grid" if fi in self.tensor and fi not in self.unstructured else None,
                 "fallback": fi in self.fallbacks,
                 "route": route if fi not in self.mesh_failed else None,
                 "counts_fixed_by": self.count_sources.get(fi, "rule"),

@@ -38,6 +38,16 @@ METRIC_BOUNDARY_SHARE = 0.5
 # size its interior triangles missed at 0.15 deg, spanning 24 deg where the rule's step
 # is 22.5; at 0.8 it converged in 669 triangles, at 1.0 it stalled)
 METRIC_TRI_SIZE = 0.8
+# a four-sided free-form face is laid out as a grid of the transfinite map of its sides
+# (sizing.tensor_steps) where that needs at most this many times the
+# patches its free layout is estimated at: a free layout's estimate is its first pass's,
+# and it is refined where it misses (the B-spline sheets of bench/uv_grid_sweep.py:
+# 3 616 to 9 880 free triangles, failed, against 2 070 to 4 608 quads of the grid, met)
+TENSOR_SHARE = 1.5
+# ... whose sides meet in (u, v) within this share of its parameter box at every corner
+TENSOR_CORNER_SHARE = 1e-3
+# ... and whose corners are no sharper than this (a grid's cells collapse at a sharp one)
+TENSOR_MIN_CORNER_DEG = 30.0
 # element size growth away from a plane's boundary (size = boundary spacing + this x distance)
 PLANE_GRADING = 1.0
 # a structured face whose paired count exceeds what its edges need by this factor (and

@@ -780,7 +780,7 @@ def is_generator(edge, direction, tol=SWEEP_TOL):
     return float(np.linalg.norm(np.cross(chord / length, direction))) <= 1e3 * tol and off <= 1e3 * tol * length
 
 
-def _graded_spacing(s, h, grading=SIZE_GRADING):
+def graded_spacing(s, h, grading=SIZE_GRADING):
     """h limited to min_j (h_j + grading |s - s_j|) along s (sorted): no jump in size."""
     fwd = np.minimum.accumulate(h - grading * s) + grading * s
     bwd = (np.minimum.accumulate((h + grading * s)[::-1]))[::-1] - grading * s
@@ -821,10 +821,138 @@ def profile_spacing(length, t, k, options, refinement=1.0, floor=0.0):
     h = freeform_sizes(k, options, length, element="quad", gradient=gradient) * FREE_EDGE_EXCESS
     h = np.nan_to_num(h, nan=length, posinf=length) / max(refinement, 1e-300)
     h = np.clip(h, max(floor, 1e-12 * length), length)
-    return s, _graded_spacing(s, h)
+    return s, graded_spacing(s, h)
 
 
 def profile_count(profile):
     """Elements along an edge whose spacing follows profile (arc lengths, spacings)."""
     s, h = profile
     return max(1, int(math.ceil(float(np.trapz(1.0 / h, s)) - 1e-9)))
+
+
+# ---------------------------------------------------------------- free-form tensor grids
+#
+# A free-form face of four sides is meshed as a grid, as a cylinder is: the transfinite
+# (Coons) map of its four sides' (u, v) carries a square (xi, eta) onto it, and each
+# xi-line of the grid is placed by the smallest step along xi that the face asks anywhere
+# along it, each eta-line likewise, so that every quad meets the law in both directions.
+# Quads, not triangles: a Nagata quad with exact normals has the circle law's error (the
+# study's), and a grid graded this way needs no refinement where a free mesh would
+# (the B-spline sheets of bench/uv_grid_sweep.py: met at 2 070 to 4 608 quads in one pass,
+# where free triangles missed at 3 616 to 9 880 after five).
+TENSOR_GRID = 49               # samples per direction of the (xi, eta) square
+
+
+def tensor_steps(face, sides, options, refinement=1.0, n=TENSOR_GRID):
+    """((xi (n,), steps along xi (n,)), (eta (n,), steps along eta (n,))) of a face laid
+    out as a grid of the transfinite map of its sides (bottom, right, top, left: (S, 2)
+    (u, v) at equal shares of each side's length, bottom and top along xi, left and right
+    along eta; boundary.coons_uv): at each xi, the smallest step along xi that the
+    circle law and the gradient terms (profile_spacing, quads) ask along any xi-line of
+    the map, from the angle its normals turn between samples over their distance, in
+    units of xi; the same along eta.  Divided by `refinement`.  None where the face's
+    normal is undefined at a sample (a pole) or the map collapses."""
+    from NagataWB.cadinput import faceeval
+    from NagataWB.meshing import boundary
+    from NagataWB.verification import bspline
+    t = np.linspace(0.0, 1.0, n)
+
+    def resample(side):
+        side = np.asarray(side, float)
+        f = np.linspace(0.0, 1.0, len(side))
+        return np.column_stack([np.interp(t, f, side[:, 0]), np.interp(t, f, side[:, 1])])
+
+    bottom, right, top, left = (resample(x) for x in sides)
+    uv = boundary.coons_uv(bottom, top, left, right).reshape(-1, 2)
+    X = N = None
+    if bspline.supports(face.Surface):
+        # (numpy: OCC point by point took 50 ms a face, 6 s for gmsh_Top.brep's)
+        try:
+            nurbs = bspline.from_freecad(face.Surface, box=face.ParameterRange)
+            x, xu, xv = nurbs.evaluate(uv[:, 0], uv[:, 1], 1)
+            X, N = x.reshape(n, n, 3), np.cross(xu, xv).reshape(n, n, 3)
+        except bspline.BSplineError:
+            X = N = None
+    if X is None:
+        X = faceeval.values(face, uv).reshape(n, n, 3)
+        N = faceeval.normals(face, uv).reshape(n, n, 3)
+    length = np.linalg.norm(N, axis=2)
+    if not np.all(length > 1e-9 * max(float(np.median(length)), 1e-300)) or not np.isfinite(X).all():
+        return None
+    N = N / length[:, :, None]
+    size = face.BoundBox.DiagonalLength
+    floor = MIN_SIZE_FRACTION * size
+
+    def steps(X, N):
+        # X, N (lines, samples, 3) along each line: the smallest step over the lines
+        seg = np.linalg.norm(np.diff(X, axis=1), axis=2)
+        turn = np.arccos(np.clip(np.einsum("ijk,ijk->ij", N[:, 1:], N[:, :-1]), -1.0, 1.0))
+        k_seg = np.where(seg > 0, turn / np.where(seg > 0, seg, 1.0), 0.0)
+        # each sample: the larger curvature of its two segments (a blend narrower than the
+        # samples' spacing keeps its whole turn in the segments that hold it)
+        k = np.maximum(np.concatenate([k_seg[:, :1], k_seg], axis=1),
+                       np.concatenate([k_seg, k_seg[:, -1:]], axis=1))
+        s = np.concatenate([np.zeros((len(X), 1)), np.cumsum(seg, axis=1)], axis=1)
+        out = np.full(n, np.inf)
+        for j in range(len(X)):
+            total = s[j, -1]
+            if not total > 0:
+                continue
+            h = profile_spacing(total, s[j] / total, k[j], options, refinement, floor)[1]
+            speed = np.gradient(s[j], t)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                out = np.fmin(out, np.where(speed > 0, h / speed, np.inf))
+        return out if np.isfinite(out).all() else None
+
+    along_xi = steps(X.transpose(1, 0, 2), N.transpose(1, 0, 2))
+    along_eta = steps(X, N)
+    if along_xi is None or along_eta is None:
+        return None
+    return (t, np.fmin(along_xi, 1.0)), (t, np.fmin(along_eta, 1.0))
+
+
+def tensor_count(params, steps):
+    """Grid lines along one direction: the integral of 1 / step over the parameter."""
+    return max(1, int(math.ceil(float(np.trapz(1.0 / steps, params)) - 1e-9)))
+
+
+GEODESIC_SAMPLES = 65          # points along a grid's side for its turn within the face
+
+
+def geodesic_spacing(edge, face, options, refinement=1.0, n=GEODESIC_SAMPLES):
+    """(arc lengths (n,), spacings (n,)) along a side of a free-form face's grid by the
+    side's turn within the face, its geodesic curvature k_g (its curvature vector less
+    the part along the surface normal), or None where it does not turn within the face.
+    The normals a Nagata curve is given say nothing of that turn: its chord runs inside
+    the face by k_g l^2 / 8, which the radial tolerance bounds as a fraction of 1 / k_g
+    (and a distance tolerance outright), so l <= sqrt(8 e / k_g).  (A thread flank's
+    helical sides, sized by the normal's turn alone, left 2.7 % of its area uncovered.)"""
+    from NagataWB.cadinput import faceeval
+    length = float(edge.Length)
+    if not length > 0:
+        return None
+    pts = np.array([tuple(p) for p in edge.discretize(n)])
+    step = length / (n - 1)
+    K = np.zeros_like(pts)
+    K[1:-1] = (pts[2:] - 2.0 * pts[1:-1] + pts[:-2]) / step ** 2
+    K[0], K[-1] = K[1], K[-2]
+    normal = faceeval.normals(face, face_parameters(face, pts))
+    size = np.linalg.norm(normal, axis=1)
+    normal = normal / np.where(size > 0, size, 1.0)[:, None]
+    kg = np.linalg.norm(K - normal * np.einsum("ij,ij->i", K, normal)[:, None], axis=1)
+    # (the chord's sag below which a turn is noise of the samples)
+    if not np.any(kg * length > 1e-3):
+        return None
+    allowed = np.full(n, np.inf)
+    if options.radial_percent is not None:
+        allowed = np.fmin(allowed, options.radial_percent / 100.0 / np.maximum(kg, 1e-300))
+    if options.distance is not None:
+        allowed = np.fmin(allowed, options.distance)
+    if not np.isfinite(allowed).any():
+        return None
+    with np.errstate(divide="ignore", invalid="ignore"):
+        h = np.where(kg > 0, np.sqrt(8.0 * allowed / np.maximum(kg, 1e-300)), length)
+    h = np.clip(np.nan_to_num(h, nan=length, posinf=length) / max(refinement, 1e-300),
+                MIN_SIZE_FRACTION * length, length)
+    s = np.linspace(0.0, length, n)
+    return s, graded_spacing(s, h)

@@ -257,11 +257,12 @@ def test_a_free_form_face_whose_error_does_not_fall_as_its_patches_multiply_is_f
     """_Plan.refine on a size-map face: the patch count tells the step each refinement
     took; an error that falls by 13 % while the count doubles, twice (order 0.41 <
     SLOW_ORDER; by more than 10 % a pass, so the rule of an error that stays does not
-    apply), stops it."""
+    apply), stops it.  (models.trimmed_bspline: a free-form face of one curved edge, no
+    grid, meshed by its size map.)"""
     from NagataWB.conversion.plan import Plan
-    shape = models.bspline_sheet()
+    shape = models.trimmed_bspline()
     plan = Plan(shape, [recognize.recognize(f) for f in shape.Faces], Options(), "sheet")
-    assert 1 in plan.size_maps
+    assert 1 in plan.size_maps and 1 not in plan.tensor
     centres = np.array([tuple(shape.Faces[0].valueAt(0.5, 0.5))])
     for count, ratio in ((1000, 3.0), (2000, 2.6), (4000, 2.25)):
         assert 1 not in plan.frozen
@@ -277,10 +278,12 @@ def test_a_free_form_face_whose_worst_patch_moves_is_still_refined(moves):
     """_Plan.refine on a size-map face whose worst ratio falls by less than 10 % a pass
     (1.72, 1.71, 1.70), with as many patches missing each time: remeshed whole, its worst
     patch lands somewhere else each pass (models.bspline_sheet did so), and it is still
-    refined; where the worst patch stays in one place it has stalled and is frozen."""
+    refined; where the worst patch stays in one place it has stalled and is frozen.
+    (models.trimmed_bspline: meshed by its size map, no grid.)"""
     from NagataWB.conversion.plan import Plan
-    shape = models.bspline_sheet()
+    shape = models.trimmed_bspline()
     plan = Plan(shape, [recognize.recognize(f) for f in shape.Faces], Options(), "sheet")
+    assert 1 in plan.size_maps
     face = shape.Faces[0]
     places = [(0.1, 0.1), (0.5, 0.9), (0.9, 0.3)] if moves else [(0.1, 0.1)] * 3
     u0, u1, v0, v1 = face.ParameterRange
@@ -344,3 +347,40 @@ def test_a_bspline_face_with_a_side_collapsed_to_a_point_converts():
     record = result.report["faces"][0]
     assert result.exit_code in (0, 1) and record["patches"] > 0
     assert record["status"] == "ok" or record.get("reason"), record
+
+
+def _box_sides(face, n=33):
+    """(bottom, right, top, left) (u, v) of the sides of a face's parameter box, in the
+    transfinite map's directions (sizing.tensor_steps)."""
+    u0, u1, v0, v1 = face.ParameterRange
+    u, v = np.linspace(u0, u1, n), np.linspace(v0, v1, n)
+    return (np.column_stack([u, np.full(n, v0)]), np.column_stack([np.full(n, u1), v]),
+            np.column_stack([u, np.full(n, v1)]), np.column_stack([np.full(n, u0), v]))
+
+
+def test_a_free_form_grid_takes_the_circle_law_round_a_bspline_half_cylinder():
+    """sizing.tensor_steps on a half cylinder stored as a rational B-spline (radius 5,
+    12 long): the grid's lines round it are as many as the circle law's elements on a
+    half circle of that radius (SEED.md 4, rules.arc_elements, the quads' law), and one
+    element runs along its straight generators."""
+    cyl = Part.Cylinder()
+    cyl.Radius = 5.0
+    face = cyl.toShape(0.0, math.pi, 0.0, 12.0).toNurbs().Faces[0]
+    assert type(face.Surface).__name__ == "BSplineSurface"
+    (xi, dxi), (eta, deta) = sizing.tensor_steps(face, _box_sides(face), Options())
+    u0, u1, v0, v1 = face.ParameterRange
+    along_u = np.linalg.norm(np.array(tuple(face.valueAt(u1, v0))) - np.array(tuple(face.valueAt(u0, v0))))
+    arc = rules.arc_elements(5.0, math.pi, radial_percent=0.02, normal_deg=0.1)
+    counts = sorted([sizing.tensor_count(xi, dxi), sizing.tensor_count(eta, deta)])
+    # (which parameter runs round it depends on toNurbs: u spans the arc here or not)
+    assert counts[0] == 1, counts
+    assert abs(counts[1] - arc) <= 1, (counts, arc, along_u)
+
+
+def test_a_free_form_grid_is_finer_where_the_face_is_more_curved(sheet):
+    """On models.bspline_sheet (a hump near one corner, a flat strip) the grid's steps
+    along each direction vary by several times: the lines crowd over the hump."""
+    (xi, dxi), (eta, deta) = sizing.tensor_steps(sheet, _box_sides(sheet), Options())
+    assert dxi.max() > 3.0 * dxi.min() and deta.max() > 3.0 * deta.min()
+    # the lines are as many as the integral of 1 / step
+    assert sizing.tensor_count(xi, dxi) == math.ceil(np.trapz(1.0 / dxi, xi) - 1e-9)

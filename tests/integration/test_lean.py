@@ -131,20 +131,56 @@ def test_a_fit_off_the_face_by_more_than_a_tenth_of_the_tolerance_is_refused():
 def test_a_free_form_trough_is_laid_out_by_its_curvature_in_each_direction(monkeypatch):
     """A B-spline trough (80 x 20 mm, curved across, nearly straight along; no canonical
     fit, no sweep) sized by its larger curvature everywhere is filled with triangles as
-    short along it as across it; laid out in (su u, sv v) by its curvature and the
-    curvature's change in each direction (sizing.freeform_metric) it meets the tolerance
-    with far fewer.  Both layouts are run: the curvature metric's must need under half
-    the patches of the isotropic map's, and both must meet the tolerance."""
+    short along it as across it.  Four-sided, it is a grid whose lines follow its
+    curvature in each direction (sizing.tensor_steps); meshed freely, it is laid out in
+    (su u, sv v) by its curvature and the curvature's change in each direction
+    (sizing.freeform_metric).  All three layouts are run and meet the tolerance; the
+    metric needs under half the isotropic map's patches, the grid no more than the
+    metric."""
+    from NagataWB.conversion import planning
     from NagataWB.meshing import sizing
     face = models.tapered_trough()
-    metric = pipeline.convert(face, pipeline.Options(), name="trough")
-    assert metric.exit_code == 0, metric.report["totals"]
-    rec = metric.report["faces"][0]
-    assert rec["type"] == "freeform" and rec["layout"] == "curvature metric", rec
+
+    def run():
+        result = pipeline.convert(face, pipeline.Options(), name="trough")
+        assert result.exit_code == 0, result.report["totals"]
+        rec = result.report["faces"][0]
+        assert rec["measured"]["max_normal_deg"] <= 0.1 and rec["measured"]["max_radial_percent"] <= 0.02
+        return rec
+
+    grid = run()
+    assert grid["type"] == "freeform" and grid["layout"] == "free-form grid", grid
+    monkeypatch.setattr(planning, "TENSOR_SHARE", 0.0)            # never the grid
+    metric = run()
+    assert metric["layout"] == "curvature metric", metric
+    monkeypatch.setattr(sizing, "FREEFORM_METRIC_GAIN", 0.0)     # nor the metric
+    isotropic = run()
+    assert isotropic["layout"] is None
+    assert metric["patches"] < 0.5 * isotropic["patches"], (metric["patches"], isotropic["patches"])
+    assert grid["patches"] <= metric["patches"], (grid["patches"], metric["patches"])
+
+
+def test_a_bspline_sheet_with_bumps_is_a_graded_grid_within_one_and_a_half_uniform_grids():
+    """models.bspline_sheet (100 x 60 mm, a hump and a dip): four sides, so a grid of the
+    transfinite map of its sides, each line spaced by the smallest step the face asks
+    along it.  It meets the tolerance in its first pass, with quads only, and with at
+    most 1.5 times the patches of the leanest uniform (u, v) grid of the face that meets
+    it (issue 24's yardstick for such faces; bench/uv_grid_sweep.py sweeps more grids).
+    Meshed freely it took 9 880 triangles in 72 s and still missed."""
+    import uv_grid_sweep
+    from NagataWB.verification import verify
+    face = models.bspline_sheet().Faces[0]
+    result = pipeline.convert(face, pipeline.Options(), name="sheet")
+    assert result.exit_code == 0, result.report["faces"]
+    rec = result.report["faces"][0]
+    assert rec["layout"] == "free-form grid" and rec["mesh"] == "structured", rec
+    assert rec["refinement"] == 1.0 and rec["triangles"] == 0, rec
     assert rec["measured"]["max_normal_deg"] <= 0.1 and rec["measured"]["max_radial_percent"] <= 0.02
-    monkeypatch.setattr(sizing, "FREEFORM_METRIC_GAIN", 0.0)     # never the metric
-    isotropic = pipeline.convert(face, pipeline.Options(), name="trough")
-    assert isotropic.exit_code == 0
-    assert isotropic.report["faces"][0]["layout"] is None
-    assert rec["patches"] < 0.5 * isotropic.report["faces"][0]["patches"], \
-        (rec["patches"], isotropic.report["faces"][0]["patches"])
+    reference = verify.FaceReference(face)
+    passing = []
+    for n, m in ((48, 48), (48, 64), (64, 48), (64, 64)):
+        normal, radial = uv_grid_sweep.grid_errors(face, reference, n, m)
+        if normal <= 0.1 and radial <= 0.02:
+            passing.append(n * m)
+    assert passing, "no uniform grid of these passes"
+    assert rec["patches"] <= 1.5 * min(passing), (rec["patches"], passing)
