@@ -263,7 +263,13 @@ class Planning:
                 self.edges[ei - 1], self.faces[fi - 1], self.options, self.refinement[fi])
         if self.tensor_geodesic[key] is not None:
             profile = _merge_profile(profile, self.tensor_geodesic[key])
-        self.edge_profiles[ei] = _merge_profile(self.edge_profiles.get(ei), profile)
+        if not any(f != fi and f in self.size_maps for f in self.edge_faces.get(ei, ())):
+            # graded nodes, but not on an edge of a face meshed by its size map: graded
+            # edges send that face to the parameter plane's route, which did worse on
+            # B-spline faces than gmsh's own (gmsh_wrenchnut.stp: 54 -> 93 s; on
+            # gmsh_917_fusee.stp a face beside a grid planned 5 times its patches when
+            # refined), so that edge is even, as many as the grading asks
+            self.edge_profiles[ei] = _merge_profile(self.edge_profiles.get(ei), profile)
         return max(sizing.profile_count(profile), sizing.tensor_count(params, steps))
 
     @staticmethod
