@@ -14,6 +14,8 @@ face_plans  {face (1-based FaceN of shape.Faces): {"structured": bool, "quads": 
              that plane (the plane route only),
              "counts": optional (n0, n1) minimum counts per direction of a structured face,
              directions as in face_topology(),
+             "tensor": optional True: a free-form face's grid of the transfinite map of
+             its sides (the grid route refuses one with a sliver cell),
              "flat": optional flat_frame() of the plane a non-plane surface was
              recognised as (the flat route)}}
 edge_counts {edge (1-based EdgeN of shape.Edges): minimum number of elements}
