@@ -94,7 +94,7 @@ class Plan(Planning, Meshing, Assembling, Checking, Refining, Recording):
         self.plane_maps = {}
         self.tensor_steps = {}   # (face, refinement) -> its grid's steps (_tensor_layout)
         self.free_sizings = {}   # such a face -> its free-form sizing (if meshed freely later)
-        self.tensor_geodesic = {}  # (face, side, refinement) -> the side's spacing by its turn in the face
+        self.tensor_geodesic = {}  # (face, side) -> the side's geodesic curvature (sizing.geodesic_curvature)
         # free-form faces of four sides laid out as a grid (Planning._tensor_faces; not in
         # size_maps, unless meshed freely later)
         self.tensor = self._tensor_faces()

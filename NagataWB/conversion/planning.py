@@ -174,14 +174,24 @@ class Planning:
         face is meshed freely instead."""
         from NagataWB.meshing import sizing
         for ei, (direction, _) in sides.items():
-            key = (fi, ei, 1.0)
-            if key not in self.tensor_geodesic:
-                self.tensor_geodesic[key] = sizing.geodesic_spacing(
-                    self.edges[ei - 1], self.faces[fi - 1], self.options)
-            profile = self.tensor_geodesic[key]
+            # (at the first pass's refinement: the plan's are not made yet)
+            profile = self._side_geodesic_spacing(fi, ei, 1.0)
             if profile is not None and sizing.profile_count(profile) > TENSOR_SHARE * along[direction]:
                 return False
         return True
+
+    def _side_geodesic_spacing(self, fi, ei, refinement=None):
+        """A grid side's spacing by its turn within the face, at `refinement` (default:
+        the face's) (sizing.geodesic_spacing; the side's geodesic curvature found once),
+        or None."""
+        from NagataWB.meshing import sizing
+        if (fi, ei) not in self.tensor_geodesic:
+            self.tensor_geodesic[(fi, ei)] = sizing.geodesic_curvature(self.edges[ei - 1], self.faces[fi - 1])
+        curve = self.tensor_geodesic[(fi, ei)]
+        if curve is None:
+            return None
+        return sizing.geodesic_spacing(curve, self.options,
+                                       self.refinement[fi] if refinement is None else refinement)
 
     def _tensor_sides(self, fi, edges):
         """((bottom, right, top, left) (u, v) of the face's four edges in the transfinite
@@ -257,18 +267,14 @@ class Planning:
         order = np.argsort(share)
         profile = (share[order] * length, np.maximum(steps[order] * length, 1e-12 * length))
         # and no coarser than the side's turn within the face allows
-        key = (fi, ei, self.refinement[fi])
-        if key not in self.tensor_geodesic:
-            self.tensor_geodesic[key] = sizing.geodesic_spacing(
-                self.edges[ei - 1], self.faces[fi - 1], self.options, self.refinement[fi])
-        if self.tensor_geodesic[key] is not None:
-            profile = _merge_profile(profile, self.tensor_geodesic[key])
+        turn = self._side_geodesic_spacing(fi, ei)
+        if turn is not None:
+            profile = _merge_profile(profile, turn)
         if not any(f != fi and f in self.size_maps for f in self.edge_faces.get(ei, ())):
             # graded nodes, but not on an edge of a face meshed by its size map: graded
             # edges send that face to the parameter plane's route, which did worse on
-            # B-spline faces than gmsh's own (gmsh_wrenchnut.stp: 54 -> 93 s; on
-            # gmsh_917_fusee.stp a face beside a grid planned 5 times its patches when
-            # refined), so that edge is even, as many as the grading asks
+            # B-spline faces than gmsh's own (gmsh_wrenchnut.stp: 54 -> 93 s), so that
+            # edge is even, as many as the grading asks
             self.edge_profiles[ei] = _merge_profile(self.edge_profiles.get(ei), profile)
         return max(sizing.profile_count(profile), sizing.tensor_count(params, steps))
 

@@ -214,23 +214,34 @@ def _close(sides, face, check_uv=True):
             raise BoundaryError("edges %d and %d do not share their vertex" % (a.edge, b.edge))
 
 
-def metric_scales(face, uv):
-    """(su, sv): median lengths per unit u and v over the given parameter points, so that
-    (su u, sv v) is a plane where the face's elements keep roughly their shape (central
-    differences of the surface: FreeCAD 0.20's surfaces have no getD1)."""
+def _parameter_speeds(face):
+    """speed(u, v) -> (|S_u|, |S_v|) of the face's surface by central differences
+    (FreeCAD 0.20's surfaces have no getD1); raises what OCC raises off the surface."""
     s = face.Surface
     u0, u1, v0, v1 = face.ParameterRange
     hu = 1e-6 * max(abs(u1 - u0), 1e-12)
     hv = 1e-6 * max(abs(v1 - v0), 1e-12)
+
+    def speed(u, v):
+        pu = np.array(tuple(s.value(u + hu, v))) - np.array(tuple(s.value(u - hu, v)))
+        pv = np.array(tuple(s.value(u, v + hv))) - np.array(tuple(s.value(u, v - hv)))
+        return float(np.linalg.norm(pu)) / (2 * hu), float(np.linalg.norm(pv)) / (2 * hv)
+    return speed
+
+
+def metric_scales(face, uv):
+    """(su, sv): median lengths per unit u and v over the given parameter points, so that
+    (su u, sv v) is a plane where the face's elements keep roughly their shape (central
+    differences of the surface: FreeCAD 0.20's surfaces have no getD1)."""
+    speed = _parameter_speeds(face)
     du, dv = [], []
     for u, v in uv[:: max(1, len(uv) // 24)]:
         try:
-            pu = np.array(tuple(s.value(float(u) + hu, float(v)))) - np.array(tuple(s.value(float(u) - hu, float(v))))
-            pv = np.array(tuple(s.value(float(u), float(v) + hv))) - np.array(tuple(s.value(float(u), float(v) - hv)))
+            a, b = speed(float(u), float(v))
         except Exception:
             continue
-        du.append(np.linalg.norm(pu) / (2 * hu))
-        dv.append(np.linalg.norm(pv) / (2 * hv))
+        du.append(a)
+        dv.append(b)
     su = float(np.median(du)) if du else 1.0
     sv = float(np.median(dv)) if dv else 1.0
     # a pole or apex has zero length per unit there: keep the plane from collapsing
@@ -248,9 +259,7 @@ def plane_size_map(face, size_map, su, sv, uv_near):
     import FreeCAD
     S = face.Surface
     centre = np.median(np.asarray(uv_near, float), axis=0)
-    u0, u1, v0, v1 = face.ParameterRange
-    hu = 1e-6 * max(abs(u1 - u0), 1e-12)
-    hv = 1e-6 * max(abs(v1 - v0), 1e-12)
+    speed = _parameter_speeds(face)
     periods = (S.UPeriod() if S.isUPeriodic() else None, S.VPeriod() if S.isVPeriodic() else None)
     rows = []
     for x, y, z, h in np.asarray(size_map, float).reshape(-1, 4):
@@ -261,11 +270,9 @@ def plane_size_map(face, size_map, su, sv, uv_near):
                 if period:
                     uv[k] += period * round((centre[k] - uv[k]) / period)
             u, v = uv
-            pu = np.array(tuple(S.value(u + hu, v))) - np.array(tuple(S.value(u - hu, v)))
-            pv = np.array(tuple(S.value(u, v + hv))) - np.array(tuple(S.value(u, v - hv)))
+            speed_u, speed_v = speed(u, v)
         except Exception:
             continue
-        speed_u, speed_v = np.linalg.norm(pu) / (2 * hu), np.linalg.norm(pv) / (2 * hv)
         if not (speed_u > 0 and speed_v > 0):
             continue
         rows.append([su * u, sv * v, 0.0, h * min(su / speed_u, sv / speed_v)])

@@ -919,14 +919,11 @@ def tensor_count(params, steps):
 GEODESIC_SAMPLES = 65          # points along a grid's side for its turn within the face
 
 
-def geodesic_spacing(edge, face, options, refinement=1.0, n=GEODESIC_SAMPLES):
-    """(arc lengths (n,), spacings (n,)) along a side of a free-form face's grid by the
-    side's turn within the face, its geodesic curvature k_g (its curvature vector less
-    the part along the surface normal), or None where it does not turn within the face.
-    The normals a Nagata curve is given say nothing of that turn: its chord runs inside
-    the face by k_g l^2 / 8, which the radial tolerance bounds as a fraction of 1 / k_g
-    (and a distance tolerance outright), so l <= sqrt(8 e / k_g).  (A thread flank's
-    helical sides, sized by the normal's turn alone, left 2.7 % of its area uncovered.)"""
+def geodesic_curvature(edge, face, n=GEODESIC_SAMPLES):
+    """(arc lengths (n,), geodesic curvatures (n,)) along an edge on a face: its
+    curvature vector (second differences of n points at equal arc lengths) less the part
+    along the face's normal; None where it does not turn within the face (its chord's
+    sag under 1e-3 of its length, noise of the samples)."""
     from NagataWB.cadinput import faceeval
     length = float(edge.Length)
     if not length > 0:
@@ -940,10 +937,22 @@ def geodesic_spacing(edge, face, options, refinement=1.0, n=GEODESIC_SAMPLES):
     size = np.linalg.norm(normal, axis=1)
     normal = normal / np.where(size > 0, size, 1.0)[:, None]
     kg = np.linalg.norm(K - normal * np.einsum("ij,ij->i", K, normal)[:, None], axis=1)
-    # (the chord's sag below which a turn is noise of the samples)
     if not np.any(kg * length > 1e-3):
         return None
-    allowed = np.full(n, np.inf)
+    return np.linspace(0.0, length, n), kg
+
+
+def geodesic_spacing(curve, options, refinement=1.0):
+    """(arc lengths, spacings) along a side of a free-form face's grid by its turn
+    within the face (curve: geodesic_curvature's (arc lengths, k_g)), or None where no
+    tolerance bounds it.  The normals a Nagata curve is given say nothing of that turn:
+    its chord runs inside the face by k_g l^2 / 8, which the radial tolerance bounds as a
+    fraction of 1 / k_g (and a distance tolerance outright), so l <= sqrt(8 e / k_g).
+    (A thread flank's helical sides, sized by the normal's turn alone, left 2.7 % of its
+    area uncovered.)"""
+    s, kg = curve
+    length = float(s[-1])
+    allowed = np.full(len(s), np.inf)
     if options.radial_percent is not None:
         allowed = np.fmin(allowed, options.radial_percent / 100.0 / np.maximum(kg, 1e-300))
     if options.distance is not None:
@@ -954,5 +963,4 @@ def geodesic_spacing(edge, face, options, refinement=1.0, n=GEODESIC_SAMPLES):
         h = np.where(kg > 0, np.sqrt(8.0 * allowed / np.maximum(kg, 1e-300)), length)
     h = np.clip(np.nan_to_num(h, nan=length, posinf=length) / max(refinement, 1e-300),
                 MIN_SIZE_FRACTION * length, length)
-    s = np.linspace(0.0, length, n)
     return s, graded_spacing(s, h)
