@@ -535,6 +535,33 @@ def edge_off_face(lift=0.05, bump=3.0, size=40.0):
     return _checked(face, "edge_off_face")
 
 
+def wall_on_gapped_floor(gap=0.3, height=20.0):
+    """A wavy wall (Part.SurfaceOfExtrusion of a B-spline along z, as
+    models.bspline_extrusion) standing on a plane floor, their shared edge the wall's
+    profile moved across in the floor's plane by up to `gap` (0.3 mm) midway, by nothing
+    at its ends: on the floor, off the wall, within the tolerance the wall's edges are
+    given (as the blade of gmsh_mesh_T106_V3.step stands up to 0.73 mm off its end
+    walls)."""
+    V, Part = _fc()
+    curve = _profile_curve([(0, 0, 0), (10, 6, 0), (14, 7, 0), (16, 4, 0), (20, -3, 0), (30, 4, 0), (40, 0, 0)])
+    surface = Part.SurfaceOfExtrusion(curve, V(0, 0, 1))
+    t0, t1 = curve.FirstParameter, curve.LastParameter
+    moved = Part.BSplineCurve()
+    moved.interpolate([curve.value(t0 + (t1 - t0) * k / 60.0) + V(0, gap * math.sin(math.pi * k / 60.0), 0)
+                       for k in range(61)])
+    top = curve.copy()
+    top.translate(V(0, 0, height))
+    bottom = moved.toShape()
+    a, b = curve.value(t0), curve.value(t1)
+    wall = Part.Face(surface, Part.Wire([bottom, Part.makeLine(b, b + V(0, 0, height)),
+                                         top.toShape().reversed(), Part.makeLine(a + V(0, 0, height), a)]))
+    wall.validate()
+    wall.fixTolerance(1.5 * gap)
+    corners = [b, V(b.x, -20, 0), V(a.x, -20, 0), a]
+    floor = Part.Face(Part.Wire([bottom] + [Part.makeLine(corners[k], corners[k + 1]) for k in range(3)]))
+    return _checked(Part.Compound([wall, floor]), "wall_on_gapped_floor")
+
+
 def sphere_seam_hole(radius=10.0, hole=0.25, latitude=45.0, offset=0.96):
     """A sphere with a blind radial hole (a cylinder from the centre out, of angular radius
     `hole` in radians) whose centre lies `offset` x its radius east of the seam: the hole's
@@ -628,4 +655,5 @@ DEGENERATE = {
     "loose_faces_gap": loose_faces_gap,
     "slit_plate": slit_plate,
     "edge_off_face": edge_off_face,
+    "wall_on_gapped_floor": wall_on_gapped_floor,
 }

@@ -97,7 +97,8 @@ class Assembling:
         return model
 
     def _nodes_on_faces(self, mesh):
-        """Mesh nodes, those on CAD edges moved onto all their faces' exact surfaces.
+        """Mesh nodes, those on CAD edges moved onto all their faces' exact surfaces, and
+        the faces' interior nodes carried along with them (_carry_interiors).
 
         The mesher puts edge nodes on the CAD edge curve, which a file may store up to
         its edge tolerance off the faces (4e-3 mm in gmsh_t20_data.step); a node off its
@@ -107,7 +108,8 @@ class Assembling:
         tangentially and apart, midway (each face's tilt halved); with a B-spline face,
         only onto a point of all of them near the node (see below)."""
         from core.surfaces import nearest_common_point
-        nodes = np.array(mesh.nodes, float)
+        original = np.array(mesh.nodes, float)
+        nodes = original.copy()
         faces_of, tolerance = {}, {}
         # each edge node's distance to the nearest node beside it along its edges
         spacing = np.full(len(nodes), np.inf)
@@ -134,8 +136,9 @@ class Assembling:
         # (faces with an edge node whose faces are not all known here: their CAD
         # edges' offset stands for their nodes', see gap_offset)
         partial = {f for faces in faces_of.values() if not all(g in surfaces for g in faces) for f in faces}
-        self.edge_node_offsets = {}
-        self.moved_edge_nodes = {}
+        # nodes moved further than a share of the spacing beside them, and where to
+        # (kept only where the faces' interiors, carried along, do not turn over)
+        far = []
         for faces, ids in groups.items():
             ids = np.array(ids)
             moved = nearest_common_point(nodes[ids], [surfaces[f] for f in faces])
@@ -156,21 +159,68 @@ class Assembling:
                 # slid along the edge onto each other there
                 gap = np.max([np.abs(surfaces[f].signed_distance(nodes[ids])) for f in faces], axis=0)
                 ok &= step <= COMMON_POINT_REACH * gap + 1e-9 * self.size
-                # and by less than a share of the spacing beside it: a node moved further
-                # can pass its neighbours (gmsh_mesh_T106_V3.step, sewn at 0.73 mm: two
-                # B-spline planes' patches turned over, 180 deg)
-                ok &= step <= COMMON_POINT_SPACING * spacing[ids]
+            # a node moved by more than a share of the spacing beside it can pass the
+            # faces' nodes beside it (gmsh_mesh_T106_V3.step, sewn at 0.73 mm: two
+            # B-spline planes' patches turned over, 180 deg, their interiors left behind)
+            far.append(ids[ok & (step > COMMON_POINT_SPACING * spacing[ids])])
             nodes[ids[ok]] = moved[ok]
+        far = np.concatenate(far) if far else np.zeros(0, np.int64)
+        turned = self._carry_interiors(original, nodes, mesh, faces_of)
+        if turned and len(far):
+            # the far moves of the faces whose elements turned over are taken back
+            back = np.array([i for i in far if faces_of[int(i)] & turned], np.int64)
+            nodes[back] = original[back]
+            interior = np.ones(len(nodes), bool)
+            interior[list(faces_of)] = False
+            nodes[interior] = original[interior]
+            self._carry_interiors(original, nodes, mesh, faces_of)
+        self.edge_node_offsets = {}
+        self.moved_edge_nodes = {}
+        for faces, ids in groups.items():
+            ids = np.array(ids)
+            step = np.linalg.norm(nodes[ids] - original[ids], axis=1)
             for f in faces:
                 left = np.abs(surfaces[f].signed_distance(nodes[ids]))
                 if f not in partial:
                     self.edge_node_offsets[f] = max(self.edge_node_offsets.get(f, 0.0),
                                                     float(np.nanmax(left, initial=0.0)))
-                big = ok & (step > 1e-9 * self.size)
+                big = step > 1e-9 * self.size
                 if big.any():
                     n, largest = self.moved_edge_nodes.get(f, (0, 0.0))
                     self.moved_edge_nodes[f] = (n + int(big.sum()), max(largest, float(step[big].max())))
         return nodes
+
+    def _carry_interiors(self, original, nodes, mesh, faces_of):
+        """Interior nodes of every face with a moved edge node (nodes against original)
+        moved by the discrete harmonic extension of its edge nodes' moves and put back
+        on its surface, so that an edge node moved across the face takes the nodes
+        beside it along (see _interior_laplacian); nodes is changed in place.  Returns
+        the faces with an element that turned over (its corners' order reversed)."""
+        moved = np.flatnonzero(np.linalg.norm(nodes - original, axis=1) > RAMP_MIN_GAP * self.size)
+        faces = {f for i in moved for f in faces_of.get(int(i), ())}
+        on_edges = np.zeros(len(nodes), bool)
+        on_edges[list(faces_of)] = True
+        turned = set()
+        for fi in sorted(faces):
+            fm = mesh.faces.get(fi)
+            surface = self._face_surface(fi)
+            if fm is None or surface is None:
+                continue
+            tri = np.asarray(fm.tri, np.int64).reshape(-1, 3)
+            quad = np.asarray(fm.quad, np.int64).reshape(-1, 4)
+            system = _interior_laplacian(np.asarray(fm.node_ids, np.int64), on_edges, tri, quad)
+            if system is not None:
+                edge, inner, laplacian, coupling = system
+                from scipy.sparse.linalg import splu
+                shift = splu(laplacian).solve(np.asarray(coupling @ (nodes[edge] - original[edge])))
+                x = original[inner] + shift
+                for _ in range(2):
+                    x = _onto(surface, x)
+                good = np.isfinite(x).all(axis=1)
+                nodes[inner[good]] = x[good]
+            if _turned_over(original, nodes, tri, quad):
+                turned.add(fi)
+        return turned
 
     def _face_surface(self, fi):
         """Face fi's surface with signed_distance and normal on numpy (core.surfaces or
@@ -190,45 +240,23 @@ class Assembling:
         of gmsh_SampleCrankshaft4A.stp turned patches over, 180 deg); spread this way it
         tilts them by about gap / the face's width, and the distance error stays the
         gap's, which the edge nodes already have.  Node normals stay the surface's."""
-        from scipy.sparse import coo_matrix
-        from scipy.sparse.linalg import spsolve
         on_edges = np.zeros(len(nodes), bool)
         for ids in mesh.edges.values():
             on_edges[np.asarray(ids, np.int64)] = True
         self.ramped_nodes = {}
         for fi, info, face, ids, uv, tri, quad in asm_faces:
-            ids = np.unique(ids)
-            edge, inner = ids[on_edges[ids]], ids[~on_edges[ids]]
-            if not len(edge) or not len(inner):
-                continue
             surface = self._face_surface(fi)
             if surface is None:
                 continue
+            system = _interior_laplacian(ids, on_edges, tri, quad)
+            if system is None:
+                continue
+            edge, inner, laplacian, coupling = system
             off = np.nan_to_num(surface.signed_distance(nodes[edge]), nan=0.0, posinf=0.0, neginf=0.0)
             if not (np.abs(off) > RAMP_MIN_GAP * self.size).any():
                 continue
-            # the face's mesh edges, in local numbers (edge nodes first)
-            local = np.full(len(nodes), -1, np.int64)
-            local[edge] = np.arange(len(edge))
-            local[inner] = len(edge) + np.arange(len(inner))
-            pairs = [np.stack([el[:, k], el[:, (k + 1) % el.shape[1]]], axis=1)
-                     for el in (np.asarray(tri, np.int64), np.asarray(quad, np.int64)) if len(el)
-                     for k in range(el.shape[1])]
-            pairs = local[np.concatenate(pairs)]
-            pairs = pairs[(pairs[:, 0] != pairs[:, 1]) & (pairs >= 0).all(axis=1)]
-            pairs = np.unique(np.sort(pairs, axis=1), axis=0)
-            n = len(edge) + len(inner)
-            a = coo_matrix((np.ones(2 * len(pairs)), (np.concatenate([pairs[:, 0], pairs[:, 1]]),
-                                                      np.concatenate([pairs[:, 1], pairs[:, 0]]))),
-                           shape=(n, n)).tocsr()
-            degree = np.asarray(a.sum(axis=1)).ravel()
-            b = len(edge)
-            if (degree[b:] == 0).any():
-                continue             # (a node in no element: no mean to take)
-            laplacian = (coo_matrix((degree[b:], (np.arange(n - b), np.arange(n - b))), shape=(n - b, n - b))
-                         - a[b:, b:]).tocsc()
-            lift = spsolve(laplacian, a[b:, :b] @ off)
-            lift = np.atleast_1d(np.asarray(lift, float))
+            from scipy.sparse.linalg import spsolve
+            lift = np.atleast_1d(np.asarray(spsolve(laplacian, coupling @ off), float))
             if not np.isfinite(lift).all():
                 continue
             normal = surface.normal(nodes[inner])
@@ -275,21 +303,96 @@ class Assembling:
             self.sharp_edges.append(ei)
             edge = self.edges[ei - 1]
             tangents = _edge_tangents(edge, asm.nodes[np.asarray(ids)])
-            surfaces = [self.infos[f - 1].surface for f in faces]
-            if len(faces) == 2 and all(s is not None for s in surfaces):
-                # the line where both exact surfaces meet: a file's edge curve may stand off
-                # them by its tolerance and lean by as much, which no refinement removes
-                pts = asm.nodes[np.asarray(ids)]
-                line = np.cross(surfaces[0].normal(pts), surfaces[1].normal(pts))
+            if len(faces) == 2:
+                # the line where both exact surfaces meet (across their node normals, the
+                # surfaces' own at the nodes): a file's edge curve may stand off them by its
+                # tolerance and lean by as much, which no refinement removes (a B-spline
+                # blade's edge of gmsh_mesh_T106_V3.step, 0.7 mm off: its patches' normals
+                # 5.3 deg off at their corners)
+                line = np.cross(*(asm.faces[f]["normals"][asm._rows(f, np.asarray(ids))] for f in faces))
                 norm = np.linalg.norm(line, axis=1)
                 crossing = norm > math.sin(math.radians(2.0))
                 line = line / np.where(crossing, norm, 1.0)[:, None]
                 line *= np.where(np.einsum("ij,ij->i", line, tangents) < 0, -1.0, 1.0)[:, None]
-                # only a correction: not where the normals are undefined (a cone apex)
-                crossing &= np.einsum("ij,ij->i", line, tangents) > math.cos(math.radians(5.0))
+                # only a correction: not where the normals are undefined (a cone apex);
+                # where the node lies on both surfaces, along the nodes' own run (the
+                # edge curve's tangent, up to its tolerance off, leans by more than 5 deg
+                # there between 0.5 mm nodes); elsewhere, between analytic faces, along
+                # the edge curve within 5 deg (off the line where they meet, two B-spline
+                # faces' normals' cross is not the edge's way: meeting at 3 deg on
+                # gmsh_SampleCrankshaft4A.stp, their patches went from 0.9 to 5.4 deg)
+                pts = asm.nodes[np.asarray(ids)]
+                run = np.gradient(pts, axis=0)
+                run /= np.maximum(np.linalg.norm(run, axis=1), 1e-300)[:, None]
+                on_both = np.ones(len(pts), bool)
+                for f in faces:
+                    surface = self._face_surface(f)
+                    on_both &= (surface is not None) and (
+                        np.abs(surface.signed_distance(pts)) <= 1e-6 * self.size)
+                analytic = all(self.infos[f - 1].surface is not None for f in faces)
+                crossing &= ((analytic & (np.einsum("ij,ij->i", line, tangents) > math.cos(math.radians(5.0))))
+                             | (on_both & (np.einsum("ij,ij->i", line, run) > math.cos(math.radians(30.0)))))
                 tangents = np.where(crossing[:, None], line, tangents)
             for k in range(len(ids) - 1):
                 asm.set_sharp_edge(ids[k], ids[k + 1], tangents[k], tangents[k + 1])
+
+
+def _interior_laplacian(ids, on_edges, tri, quad):
+    """The graph Laplacian of one face's mesh for a discrete harmonic extension from its
+    edge nodes to its interior nodes (each interior value the mean of its neighbours'):
+    (edge, inner, L, C) with edge and inner node ids and L x = C @ (edge values) the
+    system for the interior values; None where the face has no interior node, or one in
+    no element."""
+    from scipy.sparse import coo_matrix
+    ids = np.unique(np.asarray(ids, np.int64))
+    edge, inner = ids[on_edges[ids]], ids[~on_edges[ids]]
+    if not len(edge) or not len(inner):
+        return None
+    # the face's mesh edges, in local numbers (edge nodes first)
+    local = np.full(max(int(ids.max()), int(np.max(tri, initial=0)), int(np.max(quad, initial=0))) + 1, -1, np.int64)
+    local[edge] = np.arange(len(edge))
+    local[inner] = len(edge) + np.arange(len(inner))
+    pairs = [np.stack([el[:, k], el[:, (k + 1) % el.shape[1]]], axis=1)
+             for el in (np.asarray(tri, np.int64), np.asarray(quad, np.int64)) if len(el)
+             for k in range(el.shape[1])]
+    if not pairs:
+        return None
+    pairs = local[np.concatenate(pairs)]
+    pairs = pairs[(pairs[:, 0] != pairs[:, 1]) & (pairs >= 0).all(axis=1)]
+    pairs = np.unique(np.sort(pairs, axis=1), axis=0)
+    n = len(edge) + len(inner)
+    a = coo_matrix((np.ones(2 * len(pairs)), (np.concatenate([pairs[:, 0], pairs[:, 1]]),
+                                              np.concatenate([pairs[:, 1], pairs[:, 0]]))),
+                   shape=(n, n)).tocsr()
+    degree = np.asarray(a.sum(axis=1)).ravel()
+    b = len(edge)
+    if (degree[b:] == 0).any():
+        return None
+    laplacian = (coo_matrix((degree[b:], (np.arange(n - b), np.arange(n - b))), shape=(n - b, n - b))
+                 - a[b:, b:]).tocsc()
+    return edge, inner, laplacian, a[b:, :b]
+
+
+def _onto(surface, x):
+    """Points x (N, 3) moved along the surface's normal onto it (one step: exact on a
+    plane, and near enough for the small moves of _carry_interiors elsewhere)."""
+    distance = surface.signed_distance(x)
+    return x - distance[:, None] * surface.normal(x)
+
+
+def _turned_over(before, after, tri, quad):
+    """Whether any element (node ids tri (T, 3), quad (Q, 4)) has its corners' turn
+    reversed between node positions before and after (a degenerate one not counted)."""
+    for el in (np.asarray(tri, np.int64), np.asarray(quad, np.int64)):
+        if not len(el):
+            continue
+        k = el.shape[1]
+        turn = [np.cross(p[el[:, 1]] - p[el[:, 0]], p[el[:, k - 1]] - p[el[:, 0]]) if k == 3 else
+                np.cross(p[el[:, 2]] - p[el[:, 0]], p[el[:, 3]] - p[el[:, 1]]) for p in (before, after)]
+        size = np.einsum("ij,ij->i", turn[0], turn[0])
+        if ((np.einsum("ij,ij->i", turn[0], turn[1]) <= 0) & (size > 1e-24 * np.max(size, initial=0.0))).any():
+            return True
+    return False
 
 
 class _FootSurface:

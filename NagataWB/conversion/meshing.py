@@ -36,10 +36,12 @@ class Meshing:
         self.frozen |= set(lost)
         self.restored |= set(lost)
 
-    def undo_refine(self, faces):
+    def undo_refine(self, faces, snap=None, keep_edges=()):
         """Faces back to their plan before the last refine() (their meshes of the last
-        pass are taken again, if their boundaries are unchanged)."""
-        snap = self.before_refine
+        pass are taken again, if their boundaries are unchanged), or to the plan of the
+        snapshot `snap` of an earlier one; the count floors of the edges `keep_edges`
+        stay as they are."""
+        snap = self.before_refine if snap is None else snap
         for fi in faces:
             self.refinement[fi] = snap["refinement"][fi]
             if fi in snap["size_maps"]:
@@ -52,7 +54,7 @@ class Meshing:
                 self.metric_maps[fi] = snap["metric_maps"][fi]
             else:
                 self.metric_maps.pop(fi, None)
-            for ei in set(self.face_edges[fi]):
+            for ei in set(self.face_edges[fi]) - set(keep_edges):
                 if ei in snap["count_floor"]:
                     self.count_floor[ei] = snap["count_floor"][ei]
                 else:

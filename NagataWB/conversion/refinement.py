@@ -26,6 +26,10 @@ class Refining:
         self.passes += 1
         # (what restore_lost goes back to for a face the next pass cannot mesh)
         self.last_refined = set(failing)
+        # (the plan of the pass before the last: a face worse for its last refinement
+        # goes back to it)
+        earlier = self.before_refine
+        back = []
         self.before_refine = {"refinement": dict(self.refinement), "size_maps": dict(self.size_maps),
                               "metric_maps": dict(self.metric_maps), "plane_maps": dict(self.plane_maps),
                               "count_floor": dict(self.count_floor),
@@ -79,6 +83,13 @@ class Refining:
                 # finer elements only tilt more against the gap (gmsh_Block.stp's cylinder
                 # 255 went from 722 to 111 523 patches, 1.54 to 1.97 deg)
                 stalled = True
+                if ratio > past[-2] and earlier is not None:
+                    # and one it raised goes back to its plan before, its best, folded or
+                    # not (gapped faces of gmsh_SampleCrankshaft4A.stp went 12, 21, 37 deg
+                    # and 12, 35 deg, the second then re-meshed freely as a fold)
+                    self.frozen.add(fi)
+                    back.append(fi)
+                    continue
             if self.plane_maps.get(fi) is not None and len(past) >= 2 and ratio >= past[-2] \
                     and not self._gap_explains(fi, self.gap_offset(fi), self.measured.get(fi, {})):
                 # a face laid out by its curvature metric whose error did not fall: its
@@ -153,6 +164,10 @@ class Refining:
                 if ei in self.used_counts and type(self.edges[ei - 1].Curve).__name__ != "Line":
                     self.count_floor[ei] = max(self.count_floor.get(ei, 1),
                                                int(math.ceil(self.used_counts[ei] * factor - 1e-9)))
+        if back:
+            # (edges beside a face refined now keep its counts)
+            refined = set(failing) - self.frozen
+            self.undo_refine(back, earlier, keep_edges={ei for f in refined for ei in self.face_edges[f]})
 
     def _refine_plane_map(self, fi, centres, ratios):
         """The plane map of a face laid out by its curvature metric, refined where its

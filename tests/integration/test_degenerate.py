@@ -34,6 +34,9 @@ class Case:
     exit_code: int = 0                     # expected, measured (see CASES)
     failed: tuple = ()                     # faces expected to be reported failed
     xfail: Optional[str] = None            # a known bug (/tmp/team/mesher_bugs.md)
+    # faces whose CAD area reaches past where their neighbour's surface meets them (a gap
+    # the patches close), with the share of it they may lack
+    gap_area: dict = field(default_factory=dict)
     marks: tuple = field(default_factory=tuple)
 
 
@@ -100,6 +103,11 @@ CASES = {
     # its edges 0.05 mm off the surface at one corner: the patches follow the edges, the
     # face misses the tolerance there and says the gap is the file's
     "edge_off_face": Case(closed=False, exit_code=0),
+    # a wall standing on a floor, their shared edge 0.3 mm off the wall: its edge nodes
+    # are put where both surfaces meet, the floor's interior carried along (exit 1
+    # before: the wall 16.5 deg off, 1 028 patches; now 334); the floor's patches end at
+    # the wall, short of its CAD area by the sliver of the gap (0.78 %)
+    "wall_on_gapped_floor": Case(closed=False, exit_code=0, gap_area={2: 0.01}),
 }
 # converted once more with --elements quad: the faces where quads meet a pole or apex
 QUAD_CASES = {
@@ -148,7 +156,7 @@ def _check(name, case, elements="auto"):
             assert area == 0.0 and f["route"] is None
             continue
         cad = shape.Faces[i - 1].Area
-        assert abs(area - cad) <= AREA_RTOL * cad, (i, f["type"], area, cad)
+        assert abs(area - cad) <= AREA_RTOL * cad + case.gap_area.get(i, 0.0) * cad, (i, f["type"], area, cad)
         # the report says how the face was meshed, and counts what was written
         assert f["route"] in ROUTES, f["route"]
         assert isinstance(f["route_attempts"], list) and f["counts_fixed_by"]
@@ -206,6 +214,23 @@ def test_a_face_whose_edges_leave_its_surface_gets_its_edge_nodes_on_it():
     on = convert(models.edge_off_face(lift=0.0), Options())
     assert on.exit_code == 0 and "reason" not in on.report["faces"][0]
     assert on.report["faces"][0].get("edge_nodes_moved", {"largest": 0.0})["largest"] < 1e-6
+
+
+def test_an_edge_off_one_of_its_faces_gets_its_nodes_where_both_surfaces_meet():
+    """models.wall_on_gapped_floor: the edge between a free-form wall and a plane floor
+    lies on the floor and up to 0.3 mm off the wall.  Its nodes are moved onto both
+    surfaces (across the floor, whose interior nodes follow them, so that none of its
+    elements turns over), and the curves along it take the line where the surfaces meet
+    (the edge curve's tangent leans off the wall): both faces meet the tolerance, where
+    the wall's patches stood 16.5 deg off it.  (On gmsh_mesh_T106_V3.step, whose blade
+    stands 0.73 mm off its end walls: 56 deg, 4 failed faces -> 0.24 deg, 1.)"""
+    result, _ = _check("wall_on_gapped_floor", CASES["wall_on_gapped_floor"])
+    wall, floor = result.report["faces"]
+    assert wall["type"] == "freeform" and floor["type"] == "plane"
+    for face in (wall, floor):
+        assert face["status"] == "ok", face
+        assert face["edge_nodes_moved"]["largest"] == pytest.approx(0.3, rel=0.05), face
+    assert wall["measured"]["max_normal_deg"] < 0.1 and wall["measured"]["max_distance"] < 0.005
 
 
 @pytest.mark.parametrize("name", _params(QUAD_CASES))
