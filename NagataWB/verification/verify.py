@@ -457,7 +457,10 @@ class FaceReference:
 # patches measured again after their curves changed (few): a finer search, as the
 # independent checks use (a straightened fusee cylinder passed the default search at
 # 0.1 deg and had 3.2 deg found by the finer one)
-FINE_SEARCH = {"grid": 12, "starts": 6}
+# (searched from the grid samples at least SEARCH_SHARE of the face's largest, as every
+# face is: a curvature-metric face of gmsh_Top.brep, 2 238 patches, was measured in
+# 32.8 s a pass with every patch searched)
+FINE_SEARCH = {"grid": 12, "starts": 6, "search_share": SEARCH_SHARE}
 
 
 def _regular_starts(area, scale):
