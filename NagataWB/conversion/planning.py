@@ -157,7 +157,8 @@ class Planning:
                 continue
             grid = along["xi"] * along["eta"]
             # (the free layout's maps kept: the face is meshed by them if it is no grid)
-            smap = self.size_maps[fi] = sizing.freeform_size_map(face, info, self.options)
+            smap = self.size_maps[fi] = sizing.freeform_size_map(
+                face, info, self.options, reference=self._numpy_reference(fi))
             free = sizing.size_map_patches(smap, face.Area)
             metric = self.plane_maps[fi] = sizing.freeform_metric(face, self.options)
             if metric is not None:
@@ -186,7 +187,8 @@ class Planning:
         or None."""
         from NagataWB.meshing import sizing
         if (fi, ei) not in self.tensor_geodesic:
-            self.tensor_geodesic[(fi, ei)] = sizing.geodesic_curvature(self.edges[ei - 1], self.faces[fi - 1])
+            self.tensor_geodesic[(fi, ei)] = sizing.geodesic_curvature(
+                self.edges[ei - 1], self.faces[fi - 1], reference=self._numpy_reference(fi))
         curve = self.tensor_geodesic[(fi, ei)]
         if curve is None:
             return None
@@ -221,7 +223,7 @@ class Planning:
         loop_uv = []
         for ei, f in zip(edges, flip):
             if (fi, ei) not in self.edge_uv:
-                self.edge_uv[(fi, ei)] = sizing.face_parameters(face, self.edge_samples[ei])
+                self.edge_uv[(fi, ei)] = self._feet_uv(fi, self.edge_samples[ei])
             uv = self.edge_uv[(fi, ei)]
             loop_uv.append(uv[::-1] if f else uv)
         u0, u1, v0, v1 = face.ParameterRange
@@ -551,7 +553,8 @@ class Planning:
         by refine() after that."""
         if self.size_maps[fi] is None:
             from NagataWB.meshing import sizing
-            self.size_maps[fi] = sizing.freeform_size_map(self.faces[fi - 1], self.infos[fi - 1], self.options)
+            self.size_maps[fi] = sizing.freeform_size_map(self.faces[fi - 1], self.infos[fi - 1], self.options,
+                                                           reference=self._numpy_reference(fi))
         return self.size_maps[fi]
 
     def _freeform_metric(self, fi):
@@ -577,7 +580,7 @@ class Planning:
         from NagataWB.meshing import sizing
         su, sv, plane, _ = fmetric
         if (fi, ei) not in self.edge_uv:
-            self.edge_uv[(fi, ei)] = sizing.face_parameters(self.faces[fi - 1], pts)
+            self.edge_uv[(fi, ei)] = self._feet_uv(fi, pts)
         xy = self.edge_uv[(fi, ei)] * [su, sv]
         return sizing.size_map_edge_request(plane, np.column_stack([xy, np.zeros(len(xy))]))
 
@@ -600,7 +603,7 @@ class Planning:
         if info.surface is None and "u" in steps:
             # free-form: the edge's (u, v) on the face, projected once and kept
             if (fi, ei) not in self.edge_uv:
-                self.edge_uv[(fi, ei)] = sizing.face_parameters(self.faces[fi - 1], pts)
+                self.edge_uv[(fi, ei)] = self._feet_uv(fi, pts)
             uv = self.edge_uv[(fi, ei)]
         return sizing.edge_request(info, steps, pts, uv)
 

@@ -178,7 +178,7 @@ class Refining:
         miss = np.isfinite(ratios) & (ratios > 1.0)
         if not miss.any():
             return
-        uv = self._feet_uv(fi, centres[miss])
+        uv = self._feet_uv(fi, centres[miss], polyline=False)
         xy = np.column_stack([uv * [su, sv], np.zeros(len(uv))])
         refined = sizing.refine_size_map(plane, xy, ratios[miss] / MAP_AIM, order=MAP_ORDER,
                                          min_size=sizing.MIN_SIZE_FRACTION * float(plane[:, 3].min()))
@@ -186,14 +186,12 @@ class Refining:
         grown = float(np.mean(refined[:, 3] ** -2.0) / np.mean(plane[:, 3] ** -2.0))
         self.plane_maps[fi] = (su, sv, refined, int(math.ceil(patches * grown)))
 
-    def _feet_uv(self, fi, points):
-        """(u, v) of points on a free-form face: numpy feet where its surface has them."""
-        ref = self._numpy_reference(fi)
-        if ref is not None:
-            u, v = ref.foot(np.asarray(points, float))[:2]
-            return np.column_stack([u, v])
+    def _feet_uv(self, fi, points, polyline=True):
+        """(u, v) of points on a free-form face, continuous along their polyline (if
+        polyline): numpy feet where its surface has them (sizing.face_parameters)."""
         from NagataWB.meshing import sizing
-        return sizing.face_parameters(self.faces[fi - 1], np.asarray(points, float))
+        return sizing.face_parameters(self.faces[fi - 1], np.asarray(points, float),
+                                      self._numpy_reference(fi), polyline=polyline)
 
     def refine_locally(self, fi, centres, ratios):
         """Smaller elements only where a face laid out by its rule's metric misses: each

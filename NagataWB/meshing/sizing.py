@@ -84,14 +84,21 @@ def face_steps(info, sizing):
     return {"length": sizing.step}
 
 
-def face_parameters(face, points):
-    """(u, v) of points on a face, continuous along the polyline of points."""
-    import FreeCAD
+def face_parameters(face, points, reference=None, polyline=True):
+    """(u, v) of points on a face, continuous along the polyline of points (unless
+    polyline is False); reference: the face's numpy verify.FaceReference, if it has one
+    (OCC's Surface.parameter took 8.5 s of the 21 s planning of gmsh_Top.brep, 30 875
+    points)."""
     S = face.Surface
-    uv = np.array([S.parameter(FreeCAD.Vector(*p)) for p in points])
-    if S.isUPeriodic():
+    if reference is not None:
+        u, v = reference.foot(np.asarray(points, float).reshape(-1, 3))[:2]
+        uv = np.column_stack([u, v])
+    else:
+        import FreeCAD
+        uv = np.array([S.parameter(FreeCAD.Vector(*p)) for p in points]).reshape(-1, 2)
+    if polyline and S.isUPeriodic():
         uv[:, 0] = np.unwrap(uv[:, 0], period=S.UPeriod())
-    if S.isVPeriodic():
+    if polyline and S.isVPeriodic():
         uv[:, 1] = np.unwrap(uv[:, 1], period=S.VPeriod())
     return uv
 
@@ -416,12 +423,12 @@ def face_curvatures(face, u, v):
     return x, k
 
 
-def freeform_size_map(face, info, options, n=MAP_GRID):
+def freeform_size_map(face, info, options, n=MAP_GRID, reference=None):
     """Size map of a free-form face: (P, 4) rows [x, y, z, h], h the target element
     length at (x, y, z) (see freeform_sizes), on an n x n grid over the face's parameter
     range (boundaries included), the points inside its trimmed domain.  A face whose
     grid has no inside point (a thin trimmed sliver) is sampled at the points of its
-    boundary edges instead."""
+    boundary edges instead (reference: see face_parameters)."""
     u0, u1, v0, v1 = face.ParameterRange
     us, vs = np.meshgrid(np.linspace(u0, u1, n), np.linspace(v0, v1, n), indexing="ij")
     us, vs = us.ravel(), vs.ravel()
@@ -447,7 +454,7 @@ def freeform_size_map(face, info, options, n=MAP_GRID):
                         np.gradient(K, axis=1) / np.linalg.norm(np.gradient(X, axis=1), axis=2)).ravel()
     if not inside.any():
         pts = np.concatenate([edge_points(e) for e in face.Edges if not e.Degenerated])
-        uv = face_parameters(face, pts)
+        uv = face_parameters(face, pts, reference)
         x, k = face_curvatures(face, uv[:, 0], uv[:, 1])
         k, cap = _cap_spikes(k, size)
         grad = None
@@ -919,11 +926,11 @@ def tensor_count(params, steps):
 GEODESIC_SAMPLES = 65          # points along a grid's side for its turn within the face
 
 
-def geodesic_curvature(edge, face, n=GEODESIC_SAMPLES):
+def geodesic_curvature(edge, face, n=GEODESIC_SAMPLES, reference=None):
     """(arc lengths (n,), geodesic curvatures (n,)) along an edge on a face: its
     curvature vector (second differences of n points at equal arc lengths) less the part
     along the face's normal; None where it does not turn within the face (its chord's
-    sag under 1e-3 of its length, noise of the samples)."""
+    sag under 1e-3 of its length, noise of the samples).  reference: see face_parameters."""
     from NagataWB.cadinput import faceeval
     length = float(edge.Length)
     if not length > 0:
@@ -933,7 +940,7 @@ def geodesic_curvature(edge, face, n=GEODESIC_SAMPLES):
     K = np.zeros_like(pts)
     K[1:-1] = (pts[2:] - 2.0 * pts[1:-1] + pts[:-2]) / step ** 2
     K[0], K[-1] = K[1], K[-2]
-    normal = faceeval.normals(face, face_parameters(face, pts))
+    normal = faceeval.normals(face, face_parameters(face, pts, reference))
     size = np.linalg.norm(normal, axis=1)
     normal = normal / np.where(size > 0, size, 1.0)[:, None]
     kg = np.linalg.norm(K - normal * np.einsum("ij,ij->i", K, normal)[:, None], axis=1)
