@@ -17,6 +17,7 @@ from typing import Callable, Optional
 import numpy as np
 
 from NagataWB.conversion.meshing import check_cancel
+from NagataWB.conversion.foresight import PassForesight
 from NagataWB.conversion.plan import Plan as _Plan
 # (re-exported: the tests' and bench's names for them)
 from NagataWB.conversion.checking import _reference_surface  # noqa: F401
@@ -140,11 +141,13 @@ def convert(source, options=None, name=None):
     timer.lap("size")
     model = None
     refinement_stopped = None
-    last_seconds = last_estimate = None
     refinement_run = None      # plan.refinement of the last pass run (reported if the next stops)
     fold_pass = False          # a pass past the time limit, for folded faces only
+    foresight = PassForesight(plan.face_edges)
     for refine_pass in range(options.refine_passes + 1):
         pass_start = time.perf_counter()
+        pass_timings = dict(timer.timings)
+        seconds_before = {fi: dict(s) for fi, s in plan.seconds.items()}
         kept = (dict(plan.estimates), dict(plan.count_sources))
         try:
             face_plans, edge_counts = plan.mesh_plan()
@@ -156,11 +159,10 @@ def convert(source, options=None, name=None):
             refinement_stopped = str(exc)
             plan.keep_last_pass(kept, refinement_run)
             break
-        estimate = sum(plan.estimates.values())
         if model is not None and options.time_limit is not None and not fold_pass:
-            # the pass takes about as long as the last one, times the growth of the
-            # patches it plans (fusee's third pass planned 7 times the second's)
-            foreseen = last_seconds * max(1.0, estimate / max(last_estimate, 1))
+            # the faces it meshes again cost what they cost last, times the growth of
+            # their patches (fusee's third pass planned 7 times the second's)
+            foreseen = foresight.foresee(face_plans, edge_counts, plan.estimates)
             if pass_start - t_start + foreseen > options.time_limit:
                 refinement_stopped = _time_limit_stop(refine_pass + 1, options)
                 refold = plan.last_refined & plan.folded()
@@ -176,7 +178,6 @@ def convert(source, options=None, name=None):
                 refinement_stopped += "; pass %d re-meshed only the folded faces %s" % (
                     refine_pass + 1, ", ".join(str(face_map[fi - 1]) for fi in sorted(refold)))
                 face_plans, edge_counts = plan.mesh_plan()
-        last_estimate = estimate
         # each pass takes half of what is left of the bar, so it never runs backwards
         lo, hi = 1.0 - 0.9 * 0.5 ** refine_pass, 1.0 - 0.9 * 0.5 ** (refine_pass + 1)
         _progress(options, "%s: meshing (pass %d)" % (name, refine_pass + 1), lo)
@@ -222,13 +223,15 @@ def convert(source, options=None, name=None):
             options, "%s: verifying face %d of %d (pass %d)" % (name, k, n, refine_pass + 1),
             lo + (0.5 + 0.5 * (k - 1) / n) * (hi - lo)))
         timer.lap("verify")
+        now = time.perf_counter()
+        foresight.record(face_plans, edge_counts, plan.estimates, seconds_before, plan.seconds,
+                         now - pass_start, timer.timings.get("mesh", 0.0) - pass_timings.get("mesh", 0.0),
+                         timer.timings.get("verify", 0.0) - pass_timings.get("verify", 0.0))
         if not failing or refine_pass == options.refine_passes or fold_pass:
             break
-        now = time.perf_counter()
-        last_seconds = now - pass_start
-        if options.time_limit is not None and now - t_start + last_seconds > options.time_limit:
-            # the next pass takes at least about as long as this one: started only if it
-            # can end in time (checked again with its planned patches, above)
+        if options.time_limit is not None and now - t_start + foresight.floor() > options.time_limit:
+            # the next pass takes at least this one's assembly and planning: started only
+            # if it can end in time (checked again with its plans, above)
             refinement_stopped = _time_limit_stop(refine_pass + 2, options)
             if not set(failing) & plan.folded():
                 break
