@@ -309,7 +309,7 @@ class Assembling:
                 # tolerance and lean by as much, which no refinement removes (a B-spline
                 # blade's edge of gmsh_mesh_T106_V3.step, 0.7 mm off: its patches' normals
                 # 5.3 deg off at their corners)
-                line = np.cross(*(asm.faces[f]["normals"][asm._rows(f, np.asarray(ids))] for f in faces))
+                line = np.cross(*(asm.node_normals(f, ids) for f in faces))
                 norm = np.linalg.norm(line, axis=1)
                 crossing = norm > math.sin(math.radians(2.0))
                 line = line / np.where(crossing, norm, 1.0)[:, None]

@@ -586,6 +586,10 @@ class Assembly:
             raise ValueError("face %d lacks some nodes of its own boundary" % face)
         return rows
 
+    def node_normals(self, face, node_ids):
+        """The normals (n, 3) a face added gives its nodes node_ids (n,)."""
+        return self.faces[face]["normals"][self._rows(face, np.asarray(node_ids, np.int64))]
+
     def join_smooth_edge(self, node_ids, face_a, face_b, smooth_deg):
         """Average the normals of two faces at the nodes of their common CAD edge when
         they agree within smooth_deg (a tangent edge). Returns the largest angle found;
