@@ -7,8 +7,8 @@ others keep their meshes (mesher.FaceMeshCache) and their measures.  So a face t
 changes costs what it cost when it was last meshed and measured, times the growth of its
 planned patches, and the rest of the pass (assembly, planning) grows with all the
 patches.  (Foreseen as the whole last pass times the growth of all the patches, the
-fusee's second pass, which re-meshed a tenth of its faces, was not started: 59 faces
-were left failed at a 100 s limit that the pass would have met.)"""
+fusee's second pass, which re-meshes 101 of its 249 faces, was never started and 59
+faces were left failed; foreseen this way it runs, and two more, and 26 are left.)"""
 import hashlib
 import json
 
