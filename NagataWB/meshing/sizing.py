@@ -936,6 +936,13 @@ def geodesic_curvature(edge, face, n=GEODESIC_SAMPLES, reference=None):
     if not length > 0:
         return None
     pts = np.array([tuple(p) for p in edge.discretize(n)])
+    # (OCC may end the points with a second copy of the last, 5e-9 mm from it: a
+    # B-spline side of surf114.igs of pythonocc-demos gave 66 points for 65, and the
+    # spacing's arrays then differed in length, an internal error of the whole input)
+    pts = pts[np.r_[True, np.linalg.norm(np.diff(pts, axis=0), axis=1) > 1e-9 * length]]
+    n = len(pts)
+    if n < 3:
+        return None
     step = length / (n - 1)
     K = np.zeros_like(pts)
     K[1:-1] = (pts[2:] - 2.0 * pts[1:-1] + pts[:-2]) / step ** 2
