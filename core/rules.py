@@ -59,6 +59,7 @@ terms are SEED.md's (kappa l)^4 / 128 and (kappa l / 2)^3 / (3 sqrt 3)).  No ele
 spans more than 90 deg of arc.  See docs/rules.md for which seed finding each rule
 encodes.
 """
+import functools
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -199,18 +200,12 @@ def max_half_angle(tol, radius=1.0):
     closed forms, which grow monotonically with the half-angle), at most 45 deg."""
     # (one answer per tolerance and radius: the sizing asks the same thousands of times
     # a part, 1 ms each)
-    key = (tol.radial_percent, tol.distance, tol.normal_deg, float(radius))
-    if key not in _HALF_ANGLES:
-        if len(_HALF_ANGLES) > 4096:
-            _HALF_ANGLES.clear()      # (a distance tolerance asks at every radius)
-        _HALF_ANGLES[key] = _max_half_angle(tol, radius)
-    return _HALF_ANGLES[key]
+    return _max_half_angle(tol.key(), float(radius))
 
 
-_HALF_ANGLES = {}
-
-
-def _max_half_angle(tol, radius):
+@functools.lru_cache(maxsize=4096)      # (a distance tolerance asks at every radius)
+def _max_half_angle(key, radius):
+    tol = Tolerance(*key)
     lo, hi = 0.0, 0.5 * MAX_ELEMENT_ANGLE
     if _circle_fraction_ok(np.array(hi), tol, radius):
         return hi
