@@ -196,6 +196,7 @@ class Assembling:
         on its surface, so that an edge node moved across the face takes the nodes
         beside it along (see _interior_laplacian); nodes is changed in place.  Returns
         the faces with an element that turned over (its corners' order reversed)."""
+        from scipy.sparse.linalg import splu
         moved = np.flatnonzero(np.linalg.norm(nodes - original, axis=1) > RAMP_MIN_GAP * self.size)
         faces = {f for i in moved for f in faces_of.get(int(i), ())}
         on_edges = np.zeros(len(nodes), bool)
@@ -211,7 +212,6 @@ class Assembling:
             system = _interior_laplacian(np.asarray(fm.node_ids, np.int64), on_edges, tri, quad)
             if system is not None:
                 edge, inner, laplacian, coupling = system
-                from scipy.sparse.linalg import splu
                 shift = splu(laplacian).solve(np.asarray(coupling @ (nodes[edge] - original[edge])))
                 x = original[inner] + shift
                 for _ in range(2):

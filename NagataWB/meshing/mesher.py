@@ -63,7 +63,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from NagataWB.cadinput import cad, faceeval
-from NagataWB.meshing import boundary, meshplan
+from NagataWB.meshing import boundary, meshplan, sizing
 from NagataWB import childproc
 from NagataWB.errors import InputError, MeshError
 
@@ -1224,7 +1224,7 @@ class _FaceBuilder:
             # the recognised plane itself: inner nodes on it, every node's (u, v) the
             # face's own at its foot (OCC's projection)
             xyz = _flat_xyz(xy[nb:], job["flat"])
-            uv = _face_parameters(face, np.concatenate([self.node_xyz(bids), xyz]))
+            uv = sizing.face_parameters(face, np.concatenate([self.node_xyz(bids), xyz]), polyline=False)
         else:
             xyz = faceeval.values(face, uv[nb:])
         _check_stretch(fi, np.concatenate([self.node_xyz(bids), xyz]), xy, data["tri"], data["quad"])
@@ -1582,15 +1582,6 @@ def _flat_xyz(xy, frame):
     xy = np.asarray(xy, float).reshape(-1, 2)
     return (np.asarray(frame["origin"])[None] + xy[:, :1] * np.asarray(frame["e1"])[None]
             + xy[:, 1:] * np.asarray(frame["e2"])[None])
-
-
-def _face_parameters(face, xyz):
-    """(u, v) of the face's surface at the foot of each point (OCC's projection)."""
-    import FreeCAD
-    out = np.empty((len(xyz), 2))
-    for k, p in enumerate(np.asarray(xyz, float)):
-        out[k] = face.Surface.parameter(FreeCAD.Vector(*p))
-    return out
 
 
 def _overused_edges(tri, quad):
