@@ -190,7 +190,13 @@ def _newton_point(kind, u, v, h, f, inside):
     return _clip(kind, u + su, v + sv)
 
 
-def measure(patches, reference, grid=8, iterations=16, chunk=20000, starts=4, search_share=None):
+# screening (measure's screen): patches whose coarse maximum is at least this share of the
+# chunk's largest coarse maximum, of any measure, are measured in full
+SCREEN_SHARE = 0.25
+
+
+def measure(patches, reference, grid=8, iterations=16, chunk=20000, starts=4, search_share=None,
+            screen=None, screen_levels=None):
     """Sample every patch against `reference` and find each patch's true maxima.
 
     grid: grid intervals per local direction for the uniform samples (the means are
@@ -203,7 +209,15 @@ def measure(patches, reference, grid=8, iterations=16, chunk=20000, starts=4, se
     search stays in the start's hump, and halves when no candidate is better);
     search_share: if given, a measure is searched only from grid samples at least this
     share of its largest grid sample (over the chunk); the other patches keep their
-    best grid sample, a lower bound far below the maximum that decides the face.
+    best grid sample, a lower bound far below the maximum that decides the face;
+    screen: if given (fewer intervals than grid), every patch is first sampled on that
+    coarser grid, and only those whose coarse maximum of some measure is at least
+    SCREEN_SHARE of the chunk's largest, or of its level in screen_levels (radial,
+    distance, normal: the admissible values, None for one not asked), are sampled on
+    `grid` and searched; the others keep their coarse maximum (a lower bound, and the
+    means take their coarse samples).
+    On a smooth patch the error's largest value is not 4 times its samples' at quarter
+    spacing, so such a patch cannot decide the face.
     Works in chunks of patches to bound memory.
     """
     if hasattr(reference, "signed_distance"):
@@ -212,7 +226,11 @@ def measure(patches, reference, grid=8, iterations=16, chunk=20000, starts=4, se
     parts = []
     for start in range(0, P, chunk):
         sub = patches.subset(slice(start, start + chunk))
-        parts.append(_measure_chunk(sub, reference, grid, iterations, starts, search_share))
+        if screen is not None and screen < grid:
+            parts.append(_screened_chunk(sub, reference, screen, grid, iterations, starts, search_share,
+                                         screen_levels))
+        else:
+            parts.append(_measure_chunk(sub, reference, grid, iterations, starts, search_share))
     if not parts:
         empty = np.zeros(0)
         return PatchErrors(empty, empty, np.zeros((0, 2)), empty, np.zeros((0, 2)), empty,
@@ -227,6 +245,45 @@ def measure(patches, reference, grid=8, iterations=16, chunk=20000, starts=4, se
         max_normal_deg=cat["normal"], normal_uv=cat["normal_uv"],
         mean_abs_radial_percent=float(sum(p["sum_r"] for p in parts) / count_r) if count_r else float("nan"),
         mean_abs_distance=float(sum(p["sum_d"] for p in parts) / count) if count else float("nan"))
+
+
+def _screened_chunk(patches, reference, screen, grid, iterations, starts, search_share, levels=None):
+    """_measure_chunk on the patches that pass the coarse screen (see measure), the
+    coarse grid's maxima for the rest."""
+    P = len(patches)
+    gu, gv = local_grid(patches.kind, screen)
+    objs = _objectives(patches, reference, gu, gv)
+    keep = np.zeros(P, dtype=bool)
+    out = {}
+    for which, name in enumerate(("radial", "distance", "normal")):
+        vals = np.where(np.isnan(objs[which]), -np.inf, objs[which])
+        k = np.argmax(vals, axis=1)
+        best = vals[np.arange(P), k]
+        finite = np.isfinite(best)
+        top = float(best[finite].max()) if finite.any() else 0.0
+        if levels is not None and levels[which] is not None:
+            # (a patch near the tolerance is measured in full even where the face's
+            # worst is far above it: refinement splits every patch over the tolerance)
+            top = min(top, float(levels[which]))
+        if top > 0:
+            keep |= finite & (best >= SCREEN_SHARE * top)
+        out[name] = np.where(finite, best, np.nan)
+        out[name + "_uv"] = np.column_stack([gu[k], gv[k]])
+    k = np.argmax(np.where(np.isnan(objs[0]), -np.inf, objs[0]), axis=1)
+    out["radial_signed"] = objs[3][np.arange(P), k]
+    rest = ~keep
+    finite_d, finite_r = np.isfinite(objs[1][rest]), np.isfinite(objs[0][rest])
+    out.update(sum_d=float(objs[1][rest][finite_d].sum()), count=int(finite_d.sum()),
+               sum_r=float(objs[0][rest][finite_r].sum()), count_r=int(finite_r.sum()))
+    rows = np.flatnonzero(keep)
+    if len(rows):
+        full = _measure_chunk(patches.subset(rows), reference, grid, iterations, starts, search_share)
+        for key in ("sum_d", "count", "sum_r", "count_r"):
+            out[key] += full[key]
+        for key in ("radial", "distance", "normal", "radial_uv", "distance_uv", "normal_uv",
+                    "radial_signed"):
+            out[key][rows] = full[key]
+    return out
 
 
 def _measure_chunk(patches, reference, grid, iterations, starts, search_share=None):

@@ -42,7 +42,8 @@ class Checking:
                 continue
             else:
                 per_kind, maxima = verify.measure_face(model, fi, ref, freeform=info.surface is None,
-                                                       fine=self.plane_maps.get(fi) is not None)
+                                                       fine=self.plane_maps.get(fi) is not None,
+                                                       tolerance=opt.tolerance_dict())
                 self.patch_measures[fi] = per_kind
                 if fi in self.size_maps or fi in self.metric_faces:
                     ratios = verify.patch_ratios(per_kind, opt.tolerance_dict())
@@ -87,7 +88,8 @@ class Checking:
                 # (the other patches were searched only near the old maxima: a face that
                 # now passes is measured whole before it is called ok)
                 self.patch_measures[fi], maxima = verify.measure_face(
-                    model, fi, ref, freeform=freeform, fine=self.plane_maps.get(fi) is not None)
+                    model, fi, ref, freeform=freeform, fine=self.plane_maps.get(fi) is not None,
+                    tolerance=self.options.tolerance_dict())
             self.measured[fi] = maxima
             self.measured_key[fi] = _face_patch_key(model, fi)
 

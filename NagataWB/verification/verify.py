@@ -32,6 +32,10 @@ VECTOR_SEARCH = {"grid": 8, "iterations": 6, "starts": 2}
 # are those of the full search.  Verification of the housing top's 65 310 free-form
 # patches took 113 s with the full search; a 3 628-patch blend 9.7 s, 2.4 s with this.
 SEARCH_SHARE = 0.5
+# every face but those measured finely: each patch is first sampled on a grid of this
+# many intervals, and only the patches whose coarse maxima reach core.errors.SCREEN_SHARE
+# of the face's are sampled on the full grid and searched (core.errors.measure's screen)
+SCREEN_GRID = 4
 
 
 class FaceReference:
@@ -470,9 +474,12 @@ def _regular_starts(area, scale):
     return regular if regular.any() else np.ones(len(area), dtype=bool)
 
 
-def _measure(patches, reference, freeform, fine=False):
+def _measure(patches, reference, freeform, fine=False, tolerance=None):
     """Per-patch errors of one face's patches of one kind, with the face's search (fine:
-    the finer one, where the reference is vectorised)."""
+    the finer one, where the reference is vectorised; tolerance: {radial_percent,
+    distance, normal_deg}, the levels of the coarse screen)."""
+    levels = None if tolerance is None else \
+        (tolerance.get("radial_percent"), tolerance.get("distance"), tolerance.get("normal_deg"))
     if fine and (not freeform or getattr(reference, "vectorised", False)):
         if freeform:
             reference.reset()
@@ -482,8 +489,9 @@ def _measure(patches, reference, freeform, fine=False):
                        starts=FREEFORM_STARTS, search_share=SEARCH_SHARE)
     if freeform:
         reference.reset()       # feet remembered from another kind's patches: no start
-        return measure(patches, reference, search_share=SEARCH_SHARE, **VECTOR_SEARCH)
-    return measure(patches, reference, search_share=SEARCH_SHARE)
+        return measure(patches, reference, search_share=SEARCH_SHARE, screen=SCREEN_GRID,
+                       screen_levels=levels, **VECTOR_SEARCH)
+    return measure(patches, reference, search_share=SEARCH_SHARE, screen=SCREEN_GRID, screen_levels=levels)
 
 
 def face_maxima(per_kind):
@@ -497,20 +505,22 @@ def face_maxima(per_kind):
     return maxima
 
 
-def measure_face(model, face_index, reference, freeform=False, fine=False):
+def measure_face(model, face_index, reference, freeform=False, fine=False, tolerance=None):
     """Per-patch errors of one CAD face's patches: {kind: PatchErrors} and the face maxima.
     Collapsed quads [P, B, C, P] (at a cusp corner or an apex) are measured again with the
     finer search: their largest error sits at the collapsed corner, where the default one
     missed it (0.05 against 3.2 deg on a cylinder of gmsh_917_fusee.stp).  fine: every
     patch with the finer search (long triangles of a free-form face laid out by its
     curvature: the default one found 0.0987 deg on a face of uchannel1_default.step where
-    the finer one finds 0.130)."""
+    the finer one finds 0.130).  tolerance: the admissible errors ({radial_percent,
+    distance, normal_deg}): the coarse screen's levels (SCREEN_GRID); without it, the
+    screen is relative to the face's worst patch alone."""
     per_kind = {}
     for kind in model.KINDS:
         patches = model.patches(kind, face_index)
         if len(patches) == 0:
             continue
-        per_kind[kind] = _measure(patches, reference, freeform, fine=fine)
+        per_kind[kind] = _measure(patches, reference, freeform, fine=fine, tolerance=tolerance)
     if "quad" in per_kind:
         b = model.blocks["quad"]
         conn = b["conn"][b["face"] == face_index]

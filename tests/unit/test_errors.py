@@ -255,6 +255,52 @@ def test_search_share_keeps_the_maxima(kind):
     assert any(skipped)          # some patches were not searched
 
 
+@pytest.mark.parametrize("kind", ["quad", "tri"])
+def test_screen_keeps_the_maxima_and_the_patches_near_the_levels(kind):
+    """screen samples every patch on a coarse grid first: the maxima are the full
+    measure's; patches screened out keep their coarse samples' maxima (lower bounds);
+    and with levels, every patch whose coarse maximum reaches SCREEN_SHARE of its level
+    is measured in full, however far above it the worst patch is."""
+    from core import errors
+    # a torus's patches, coarse round the tube on one half and ten times finer on the
+    # other: errors far apart
+    surf, pn = torus_pn(3.0, 1.0)
+    a = grid_mesh(pn, (0.0, 1.0), (0.0, np.pi), 3, 6, kind)
+    b = grid_mesh(pn, (0.0, 1.0), (np.pi, 2 * np.pi), 3, 60, kind)
+    patches = type(a).from_normals(np.concatenate([a.nodes, b.nodes]), np.concatenate([a.normals, b.normals]))
+    ref = SurfaceReference(surf)
+    full = measure(patches, ref)
+    screened = measure(patches, ref, screen=4)
+    gu, gv = local_grid(kind, 4)
+    raw = errors._objectives(patches, ref, gu, gv)
+    coarse = [np.nanmax(raw[k], axis=1) for k in range(3)]      # radial, distance, normal
+    attrs = ("max_abs_radial_percent", "max_abs_distance", "max_normal_deg")
+
+    def reached(levels):
+        # patches whose coarse maximum of some measure reaches SCREEN_SHARE of its level
+        out = np.zeros(len(patches), dtype=bool)
+        for c, level in zip(coarse, levels):
+            top = np.nanmax(c) if level is None else min(np.nanmax(c), level)
+            out |= c >= errors.SCREEN_SHARE * top * (1 - 1e-12)
+        return out
+
+    kept = reached((None, None, None))
+    assert kept.any() and (~kept).any()
+    for c, attr in zip(coarse, attrs):
+        f, p = getattr(full, attr), getattr(screened, attr)
+        assert np.nanmax(p) == pytest.approx(np.nanmax(f), rel=1e-9)
+        np.testing.assert_allclose(p[~kept], c[~kept], rtol=1e-9)
+        np.testing.assert_allclose(p[kept], f[kept], rtol=1e-9)
+        assert np.all(p <= f * (1 + 1e-9))
+    # a normal level far below the worst: every patch that reaches a quarter of it is
+    # measured in full
+    level = 0.5 * float(np.nanmin(coarse[2][kept]))
+    near = measure(patches, ref, screen=4, screen_levels=(None, None, level))
+    more = reached((None, None, level))
+    assert more.sum() > kept.sum()
+    np.testing.assert_allclose(near.max_normal_deg[more], full.max_normal_deg[more], rtol=1e-9)
+
+
 def test_newton_step_where_the_model_is_unusable_warns_nothing():
     """A stencil with infinite or undefined values (a surface that is singular there, as
     pyocc_surf114.igs's nearly collapsed B-spline rows) gives no step and no
