@@ -7,7 +7,7 @@ import math
 import numpy as np
 
 from NagataWB.conversion.settings import (BOUNDARY_GAP_SHARE, FOLD_DEG, SLOW_ORDER, FEWER_MISSES,
-    WORST_MOVED, MAP_ORDER, MAP_AIM)
+    WORST_MOVED, MAP_ORDER, MAP_AIM, GAP_MISS_REACH)
 
 
 class Refining:
@@ -77,6 +77,13 @@ class Refining:
                     # 7.68, 11.58, is frozen as before)
                     if (moved or now < FEWER_MISSES * before) and ratio < past[-2]:
                         stalled = False
+            if not folded and self._gap_explains(fi, self.gap_offset(fi), self.measured.get(fi, {})) \
+                    and self._worst_along_edges(fi):
+                # its worst patch lies along the edges whose gap explains the miss: finer
+                # elements would only tilt it more, and the face misses by its gap anyway
+                # (GAP_MISS_REACH)
+                self.frozen.add(fi)
+                continue
             if len(past) >= 2 and ratio >= past[-2] and \
                     self._gap_explains(fi, self.gap_offset(fi), self.measured.get(fi, {})):
                 # a miss the file's gap explains that the last refinement did not lower:
@@ -289,6 +296,29 @@ class Refining:
         slope_deg = math.degrees(math.atan2(offset, element))
         return ((opt.normal_deg is not None and slope_deg >= BOUNDARY_GAP_SHARE * opt.normal_deg)
                 or (opt.distance is not None and offset >= BOUNDARY_GAP_SHARE * opt.distance))
+
+    def _worst_along_edges(self, fi):
+        """Whether the patch of face fi that missed most in the last pass has its centre
+        within GAP_MISS_REACH of the face's mean elements of its CAD edges (False where
+        its patches' errors were not kept, or none missed)."""
+        errors = self.patch_errors.get(fi)
+        if errors is None:
+            return False
+        centres, ratios = errors
+        ratios = np.nan_to_num(ratios, nan=0.0)
+        if not len(ratios) or ratios.max() <= 1.0:
+            return False
+        runs = [self.edge_samples[ei] for ei in set(self.face_edges[fi]) if ei in self.edge_samples]
+        if not runs:
+            return False
+        a = np.concatenate([r[:-1] for r in runs])
+        ab = np.concatenate([r[1:] for r in runs]) - a
+        p = centres[int(np.argmax(ratios))]
+        # its distance to the nearest segment of the edges' polylines
+        t = np.clip(((p - a) * ab).sum(axis=1) / np.maximum((ab * ab).sum(axis=1), 1e-300), 0.0, 1.0)
+        distance = float(np.linalg.norm(a + t[:, None] * ab - p, axis=1).min())
+        element = math.sqrt(self.faces[fi - 1].Area / max(1, self.patch_counts.get(fi, 1)))
+        return distance <= GAP_MISS_REACH * element
 
     def _miss_reason(self, fi, attempts, refinement_stopped):
         """Why a meshed and measured face still misses the tolerance, in a sentence."""

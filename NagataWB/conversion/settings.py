@@ -10,6 +10,11 @@ class PassOverTime(Exception):
 # error or more, a gap that alone uses this share of a tolerance, is reported as failed
 # by that gap
 BOUNDARY_GAP_SHARE = 0.5
+# a face whose miss its gap explains is not refined where its worst patch lies within
+# this many of its mean elements of its CAD edges: finer elements there only tilt more
+# against the gap (gmsh_wrenchnut.stp's two gapped B-spline grids went 18 524 -> 53 400
+# patches and 0.443 -> 0.620 deg, their worst patches beside an edge)
+GAP_MISS_REACH = 3.0
 # a patch normal this far from the surface's is a fold of the patch, not an approximation error
 FOLD_DEG = 30.0
 # a cusp face whose patches turn by more than this gets the sides at its cusp corners
