@@ -697,6 +697,11 @@ class Planning:
                 if n > requests.get(ei, 1):
                     requests[ei] = n
                     self.quality_raised[ei] = n
+                    if any(face_plans.get(f, {}).get("structured") for f in self.edge_faces.get(ei, ())):
+                        # a grid's side: evenly spaced, as the side across it (graded
+                        # there, gmsh_part.step's cylinder grid beside a plane was skewed
+                        # to 140 deg corners and missed by 5.3 deg)
+                        continue
                     self.edge_profiles[ei] = _merge_profile(self.edge_profiles.get(ei), (s, h))
 
     def _estimate(self, face_plans, requests):
