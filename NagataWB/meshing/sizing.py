@@ -168,6 +168,13 @@ def has_rule_metric(face, info, steps):
     native = _NATIVE.get(info.kind)
     if native is None or type(face.Surface).__name__ != native[0]:
         return False
+    if info.kind == "torus":
+        # one scale of the toroidal angle fits the face's circles only where they are of
+        # about one width: a thread root of occt_screw.step (circles 1.2 to 10 wide)
+        # came out 8 to 1 anisotropic at its narrow end and missed by 0.42 deg
+        narrow, wide = toroidal_radius_range(info.extents)
+        if not narrow > 0 or wide > TORUS_METRIC_SPREAD * narrow:
+            return False
     return all(h and math.isfinite(h) and h > 0 for h in (steps.get(native[1]), steps.get(native[2])))
 
 
@@ -204,6 +211,30 @@ def triangle_steps(info, steps):
     out = dict(steps)
     out[native[1]] = min(out[native[1]], across / TRIANGLE_MIN_ASPECT / _circle_radius(info))
     return out
+
+
+# a torus face is laid out in its rule's metric only where its widest toroidal circle is
+# at most this many times its narrowest (has_rule_metric)
+TORUS_METRIC_SPREAD = 2.0
+
+
+def toroidal_radius_range(ext):
+    """(narrowest, widest) radius of a torus face's toroidal circles (extents ext): |R +
+    r cos v| over its poloidal range, v from the outer equator (the widest |R| + r where
+    the range holds the outer equator).  A spindle torus's inner part is far narrower: a
+    thread root of occt_screw.step, R 8.25 and r 54.9, has circles 1.2 to 10 wide,
+    where |R| + r is 63."""
+    R, r = ext["major_radius"], ext["minor_radius"]
+    v0, v1 = ext.get("poloidal_v0"), ext.get("poloidal_v1")
+    if v0 is None or v1 is None or not (math.isfinite(v0) and math.isfinite(v1)) or v1 - v0 >= 2 * math.pi:
+        return (0.0 if abs(R) <= r else abs(R) - r), abs(R) + r
+    vs = [v0, v1] + [k * math.pi for k in range(math.ceil(v0 / math.pi), math.floor(v1 / math.pi) + 1)]
+    rho = [R + r * math.cos(v) for v in vs]
+    # (a face whose circles pass through the axis has a narrowest of 0)
+    crosses = abs(R) <= r and any(a * b <= 0 for a in rho for b in rho)
+    # the extremes of R + r cos v lie at the range's ends or at multiples of pi
+    narrow = 0.0 if crosses else min(abs(x) for x in rho)
+    return narrow, max(abs(x) for x in rho)
 
 
 def _circle_radius(info):
