@@ -462,6 +462,12 @@ TENSOR_MAX_SIDE_RATIO = 50.0
 ALT_ALGORITHMS = (5, 1)
 FACE_TIMEOUT = 30.0      # seconds one face may take in gmsh before it counts as hung
 SLIVER_DEG = 2.0         # a curved face's triangles below this send it to the next route
+# ... unless they are no sharper than this and gmsh has spent this many seconds on the
+# face already: the next routes cost as much again each and rarely do much better (a cone
+# of gmsh_Solid_56.step took 36 s for four meshes with slivers of 1.02, 0.63, 1.73 and 1.7
+# deg; a cylinder of gmsh_Top.brep 15 s for three folded ones, then its first, 0.73 deg);
+# the face's patches are measured, as every face's
+SLIVER_KEEP_DEG, SLIVER_KEEP_SECONDS = 0.5, 3.0
 
 
 def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>", algorithm=6,
@@ -640,6 +646,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             for fi, (route, job) in jobs.items():
                 ok, data = outcomes[fi]
                 named = route if route != "occ-alt" else "occ-alt%d" % job["algorithm"]
+                fm = None
                 if ok:
                     try:
                         if route == "flat":
@@ -661,6 +668,19 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                     except MeshError as exc:
                         data = str(exc)
                         _keep_folded(folded, fi, exc, named)
+                        if fi in candidates and candidates[fi][1] is fm \
+                                and candidates[fi][0] >= SLIVER_KEEP_DEG \
+                                and runner.seconds.get(fi, 0.0) >= SLIVER_KEEP_SECONDS \
+                                and _near_plan(fm, build.faces[fi - 1], face_plans.get(fi, {}),
+                                               sum(counts.get(index_of(e), 1) for e in build.faces[fi - 1].Edges
+                                                   if not e.Degenerated)):
+                            # (SLIVER_KEEP_SECONDS: the other routes not tried)
+                            attempts[fi].append((named, data))
+                            attempts[fi].append(("next routes", "not tried: this mesh kept after %.1f s "
+                                                 "in gmsh, its least angle %.3g deg"
+                                                 % (runner.seconds[fi], candidates[fi][0])))
+                            done[fi] = fm
+                            continue
                     except Exception as exc:
                         data = _internal(exc)
                 attempts[fi].append((named, data))
