@@ -174,6 +174,7 @@ def convert(source, options=None, name=None):
                 # and measures kept).  At a 100 s limit gmsh_wrenchnut.stp's four
                 # B-spline planes kept their first pass's folded grids (180 deg)
                 plan.undo_refine(plan.last_refined - refold)
+                plan.kept_boundaries = set(refold)
                 fold_pass = True
                 refinement_stopped += "; pass %d re-meshed only the folded faces %s" % (
                     refine_pass + 1, ", ".join(str(face_map[fi - 1]) for fi in sorted(refold)))

@@ -50,6 +50,8 @@ class Plan(Planning, Meshing, Assembling, Checking, Refining, Recording):
         self.deadline = None     # perf_counter time past which no face is measured
         self.measure_all = False  # measure every face whatever the time (a fold pass)
         self.last_refined = set()  # the faces the last refine() changed
+        # faces re-meshed with their edges' counts of the last pass (mesh_plan)
+        self.kept_boundaries = set()
         self.patch_measures = {}  # face -> {kind: PatchErrors} of its last measure
         self.unverified = set()  # faces whose patches were not measured (the time ran out)
         self.history = {}        # face -> worst tolerance ratio of each pass

@@ -410,6 +410,14 @@ class Planning:
             # refined faces refine their sharp edges too
             factor = max(self.refinement[f] for f in self.edge_faces[ei])
             requests[ei] = max(requests.get(ei, 1), int(math.ceil(n * factor - 1e-9)))
+        for fi in self.kept_boundaries:
+            # re-meshed inside the boundary it had (the pass for folds alone, past the
+            # time limit: its neighbours keep their meshes and measures; a fold re-meshed
+            # with finer edges made gmsh_Solid_56.step's blend beside it go from 6.1 to
+            # 13.0 deg, with no pass after it)
+            for ei in self.face_edges[fi]:
+                if ei in self.used_counts:
+                    requests[ei] = self.used_counts[ei]
         # a face the mesher cannot grid gets isotropic elements and its edges follow that
         # size, else the elements next to a one-element edge are slivers across the face;
         # a face that folded also gets no element larger than the finest spacing on its
@@ -458,6 +466,8 @@ class Planning:
                 size = max(size, face_plans[fi]["size"] / FALLBACK_FINER)
             face_plans[fi]["size"] = size
             for ei in edges:
+                if fi in self.kept_boundaries:
+                    break          # (its edges as they were: see kept_boundaries)
                 n = int(math.ceil(self.edges[ei - 1].Length / size - 1e-9))
                 requests[ei] = max(requests.get(ei, 1), n)
             finest = min((self.edges[ei - 1].Length / requests.get(ei, 1) for ei in edges), default=size)
