@@ -707,12 +707,44 @@ class Planning:
                 if n > requests.get(ei, 1):
                     requests[ei] = n
                     self.quality_raised[ei] = n
-                    if any(face_plans.get(f, {}).get("structured") for f in self.edge_faces.get(ei, ())):
-                        # a grid's side: evenly spaced, as the side across it (graded
-                        # there, gmsh_part.step's cylinder grid beside a plane was skewed
-                        # to 140 deg corners and missed by 5.3 deg)
-                        continue
                     self.edge_profiles[ei] = _merge_profile(self.edge_profiles.get(ei), (s, h))
+        self._even_skewed_grids(face_plans, requests)
+
+    def _even_skewed_grids(self, face_plans, requests):
+        """Both sides across a four-sided curved grid evenly spaced where their spacing
+        profiles differ (one graded by a plane beside it, the other even or graded by
+        another): the grid's lines join nodes spaced alike, or its cells are skewed
+        (gmsh_part.step's cylinder beside two planes: 140 deg corners, 5.3 deg, refined
+        from 11 to 342 patches)."""
+        from NagataWB.meshing import boundary
+        for fi, plan in face_plans.items():
+            sides = self.topology[fi - 1]["edges"]
+            # (analytic grids: a free-form grid's sides are graded alike by its layout)
+            if not plan.get("structured") or len(sides) != 4 or len(set(sides)) != 4 \
+                    or self.infos[fi - 1].kind == "plane" or self.infos[fi - 1].surface is None \
+                    or any(e not in self.edge_samples for e in sides):
+                continue
+            for k in (0, 1):
+                a, b, beside = sides[k], sides[k + 2], sides[k + 1]
+                if a not in self.edge_profiles and b not in self.edge_profiles:
+                    continue
+                n = max(requests.get(a, 1), requests.get(b, 1))
+                ends = self.edge_samples[beside][[0, -1]]
+                at = [int(np.linalg.norm(ends - self.edge_samples[x][-1], axis=1).min()
+                          < np.linalg.norm(ends - self.edge_samples[x][0], axis=1).min()) for x in (a, b)]
+                shares = []
+                for x in (a, b):
+                    length = self.edges[x - 1].Length
+                    profile = self.edge_profiles.get(x)
+                    t = boundary.graded_lengths(length, n, profile) / length if profile is not None \
+                        else np.linspace(0.0, 1.0, n + 1)
+                    shares.append(t)
+                if at[0] != at[1]:
+                    shares[1] = 1.0 - shares[1][::-1]
+                # (nodes across from each other more than a tenth of a spacing apart)
+                if np.abs(shares[0] - shares[1]).max() * n > 0.1:
+                    for x in (a, b):
+                        self.edge_profiles.pop(x, None)
 
     def _estimate(self, face_plans, requests):
         """(total, {face: patches}, counts): patches each face will get, from the counts the

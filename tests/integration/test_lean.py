@@ -8,7 +8,7 @@ import sys
 
 import pytest
 
-from conftest import ROOT
+from conftest import ROOT, SHARED_CAD
 
 pytest.importorskip("FreeCAD")
 
@@ -184,3 +184,32 @@ def test_a_bspline_sheet_with_bumps_is_a_graded_grid_within_one_and_a_half_unifo
             passing.append(n * m)
     assert passing, "no uniform grid of these passes"
     assert rec["patches"] <= 1.5 * min(passing), (rec["patches"], passing)
+
+
+def test_a_cylinder_grid_beside_a_graded_plane_keeps_even_sides(tmp_path):
+    """An edge a graded plane asks to be finer keeps even nodes where it is a grid's side:
+    its grid's side across has even ones, and graded on one side only the grid's quads
+    were skewed to 140 deg corners (gmsh_part.step's cylinder 13: 11 quads missed by 5.3
+    deg and were refined to 342; the part took 4 375 patches)."""
+    result = pipeline.convert(os.path.join(SHARED_CAD, "gmsh_part.step"), pipeline.Options())
+    assert result.exit_code == 0, result.report["totals"]["failed_faces"]
+    grids = [f for f in result.report["faces"] if f["type"] == "cylinder" and f["mesh"] == "structured"]
+    assert grids
+    for f in grids:
+        assert f["max_angle_deg"] <= 120.0 and f["refinement"] == 1.0, f
+    assert result.report["totals"]["patches"] <= 3000, result.report["totals"]
+
+
+def test_a_spindle_torus_thread_root_is_meshed_by_its_length_not_its_metric(tmp_path):
+    """A torus face whose toroidal circles are 1.2 to 10 wide (occt_screw.step's thread
+    root) is not laid out in its rule's metric, whose one toroidal scale fitted no part of
+    it: 1 457 long triangles at aspect one; meshed by its rule's length in 3D it passes
+    with far fewer."""
+    result = pipeline.convert(os.path.join(SHARED_CAD, "occt_screw.step"), pipeline.Options())
+    assert result.exit_code == 0, result.report["totals"]["failed_faces"]
+    tori = [f for f in result.report["faces"] if f["type"] == "torus" and f["mesh"] == "unstructured"]
+    assert tori
+    for f in tori:
+        assert not (f.get("layout") or "").startswith("rule metric"), f
+        assert f["patches"] <= 1000, f
+    assert result.report["totals"]["patches"] <= 2000, result.report["totals"]
