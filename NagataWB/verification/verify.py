@@ -526,20 +526,31 @@ def measure_face(model, face_index, reference, freeform=False, fine=False, toler
         conn = b["conn"][b["face"] == face_index]
         collapsed = conn[:, 0] == conn[:, 3]
         if collapsed.any():
+            # (each searched on its own: the largest error sits in a sliver of the patch
+            # beside its collapsed corner, where the samples are undefined, and searched
+            # only from the samples near the collapsed quads' largest, a fusee cylinder's
+            # 1.12 deg was found as 0.004)
             return per_kind, remeasure_patches(model, face_index, reference, per_kind,
-                                               {"quad": collapsed}, freeform=freeform)
+                                               {"quad": collapsed}, freeform=freeform, every=True)
     return per_kind, face_maxima(per_kind)
 
 
-def remeasure_patches(model, face_index, reference, per_kind, changed, freeform=False):
+def remeasure_patches(model, face_index, reference, per_kind, changed, freeform=False, every=False):
     """Measure again only the patches of one face whose curves changed since per_kind was
     measured (changed: {kind: bool mask over model.patches(kind, face_index)}), writing
-    their maxima into per_kind; returns the face maxima."""
+    their maxima into per_kind; returns the face maxima.  every: each of them searched
+    from its own best samples (no SEARCH_SHARE)."""
     for kind, mask in changed.items():
         if kind not in per_kind or not mask.any():
             continue
         rows = np.flatnonzero(mask)
-        errors = _measure(model.patches(kind, face_index).subset(rows), reference, freeform, fine=True)
+        subset = model.patches(kind, face_index).subset(rows)
+        if every and (not freeform or getattr(reference, "vectorised", False)):
+            if freeform:
+                reference.reset()
+            errors = measure(subset, reference, **dict(FINE_SEARCH, search_share=None))
+        else:
+            errors = _measure(subset, reference, freeform, fine=True)
         for attr in ("max_abs_radial_percent", "max_normal_deg", "max_abs_distance"):
             values = np.array(getattr(per_kind[kind], attr), dtype=float)
             values[rows] = getattr(errors, attr)
