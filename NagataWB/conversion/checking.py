@@ -45,12 +45,15 @@ class Checking:
                                                        fine=self.plane_maps.get(fi) is not None,
                                                        tolerance=opt.tolerance_dict())
                 self.patch_measures[fi] = per_kind
-                # each patch's centre and worst ratio: where a free face is refined, and
-                # whether a gapped face's misses lie along its edges (refinement)
-                ratios = verify.patch_ratios(per_kind, opt.tolerance_dict())
-                centres = verify.patch_centres(model, fi)
-                self.patch_errors[fi] = (np.concatenate([centres[k] for k in ratios]),
-                                         np.concatenate([ratios[k] for k in ratios]))
+                self.patch_errors.pop(fi, None)
+                if _worst_ratio(maxima, opt) > 1.0:
+                    # a face that misses: each patch's centre and worst ratio (where a
+                    # free face is refined, and whether a gapped face's worst lies along
+                    # its edges: refinement)
+                    ratios = verify.patch_ratios(per_kind, opt.tolerance_dict())
+                    centres = verify.patch_centres(model, fi)
+                    self.patch_errors[fi] = (np.concatenate([centres[k] for k in ratios]),
+                                             np.concatenate([ratios[k] for k in ratios]))
             seconds = self.seconds.setdefault(fi, {})
             seconds["verify"] = round(seconds.get("verify", 0.0) + time.perf_counter() - t_face, 3)
             self.measured[fi] = maxima

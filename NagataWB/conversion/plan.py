@@ -90,7 +90,7 @@ class Plan(Planning, Meshing, Assembling, Checking, Refining, Recording):
         self.size_maps = {fi: None for fi, info in enumerate(infos, start=1)
                           if info.surface is None and fi not in self.swept
                           and fi not in self.left_out}
-        self.patch_errors = {}   # free-form face -> (patch centres, worst tolerance ratio per patch)
+        self.patch_errors = {}   # face that missed -> (patch centres, worst tolerance ratio per patch)
         # free-form face -> (su, sv, plane map) of its curvature metric (sizing.freeform_metric;
         # the map refined where patches miss), None where it has none
         self.plane_maps = {}

@@ -593,6 +593,11 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
     def report(extra):
         if progress is not None:
             progress(min(total, len(done) + extra), total)
+
+    def near_plan(fi, fm):
+        boundary_count = sum(counts.get(index_of(e), 1) for e in build.faces[fi - 1].Edges
+                             if not e.Degenerated)
+        return _near_plan(fm, build.faces[fi - 1], face_plans.get(fi, {}), boundary_count)
     runner = None
     try:
         while True:
@@ -600,10 +605,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             for fi in routes:
                 while fi not in done and routes[fi] and routes[fi][0] == "occ-tri":
                     routes[fi].pop(0)
-                    boundary_count = sum(counts.get(index_of(e), 1) for e in build.faces[fi - 1].Edges
-                                         if not e.Degenerated)
-                    if fi in candidates and _near_plan(candidates[fi][1], build.faces[fi - 1],
-                                                       face_plans.get(fi, {}), boundary_count):
+                    if fi in candidates and near_plan(fi, candidates[fi][1]):
                         # a gmsh mesh near the planned sizes whose only fault is a sliver
                         # beats OCC's triangulation, which ignores them (a cylinder of the
                         # housing top: 1.3 deg slivers, against 1 mm off with occ-tri)
@@ -646,7 +648,7 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
             for fi, (route, job) in jobs.items():
                 ok, data = outcomes[fi]
                 named = route if route != "occ-alt" else "occ-alt%d" % job["algorithm"]
-                fm = None
+                fm, keep = None, False
                 if ok:
                     try:
                         if route == "flat":
@@ -668,22 +670,19 @@ def mesh_shape(shape, face_plans, edge_counts, timeout=120, input_name="<shape>"
                     except MeshError as exc:
                         data = str(exc)
                         _keep_folded(folded, fi, exc, named)
-                        if fi in candidates and candidates[fi][1] is fm \
-                                and candidates[fi][0] >= SLIVER_KEEP_DEG \
-                                and runner.seconds.get(fi, 0.0) >= SLIVER_KEEP_SECONDS \
-                                and _near_plan(fm, build.faces[fi - 1], face_plans.get(fi, {}),
-                                               sum(counts.get(index_of(e), 1) for e in build.faces[fi - 1].Edges
-                                                   if not e.Degenerated)):
-                            # (SLIVER_KEEP_SECONDS: the other routes not tried)
-                            attempts[fi].append((named, data))
-                            attempts[fi].append(("next routes", "not tried: this mesh kept after %.1f s "
-                                                 "in gmsh, its least angle %.3g deg"
-                                                 % (runner.seconds[fi], candidates[fi][0])))
-                            done[fi] = fm
-                            continue
+                        # (SLIVER_KEEP_SECONDS: the other routes not tried)
+                        keep = fi in candidates and candidates[fi][1] is fm \
+                            and candidates[fi][0] >= SLIVER_KEEP_DEG \
+                            and runner.seconds.get(fi, 0.0) >= SLIVER_KEEP_SECONDS and near_plan(fi, fm)
                     except Exception as exc:
                         data = _internal(exc)
                 attempts[fi].append((named, data))
+                if keep:
+                    attempts[fi].append(("next routes", "not tried: this mesh kept after %.1f s "
+                                         "in gmsh, its least angle %.3g deg"
+                                         % (runner.seconds[fi], candidates[fi][0])))
+                    done[fi] = fm
+                    continue
                 if isinstance(data, str) and "took more than" in data:
                     # gmsh that hangs on a face hangs on its other algorithms too: the
                     # route without gmsh next, not minutes more of the same

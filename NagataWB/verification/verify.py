@@ -474,16 +474,17 @@ def _regular_starts(area, scale):
     return regular if regular.any() else np.ones(len(area), dtype=bool)
 
 
-def _measure(patches, reference, freeform, fine=False, tolerance=None):
+def _measure(patches, reference, freeform, fine=False, tolerance=None, every=False):
     """Per-patch errors of one face's patches of one kind, with the face's search (fine:
-    the finer one, where the reference is vectorised; tolerance: {radial_percent,
-    distance, normal_deg}, the levels of the coarse screen)."""
+    the finer one, where the reference is vectorised, every patch searched from its own
+    best samples if every; tolerance: {radial_percent, distance, normal_deg}, the levels
+    of the coarse screen)."""
     levels = None if tolerance is None else \
         (tolerance.get("radial_percent"), tolerance.get("distance"), tolerance.get("normal_deg"))
     if fine and (not freeform or getattr(reference, "vectorised", False)):
         if freeform:
             reference.reset()
-        return measure(patches, reference, **FINE_SEARCH)
+        return measure(patches, reference, **(dict(FINE_SEARCH, search_share=None) if every else FINE_SEARCH))
     if freeform and not getattr(reference, "vectorised", False):
         return measure(patches, reference, grid=FREEFORM_GRID, iterations=FREEFORM_ITERATIONS,
                        starts=FREEFORM_STARTS, search_share=SEARCH_SHARE)
@@ -544,13 +545,8 @@ def remeasure_patches(model, face_index, reference, per_kind, changed, freeform=
         if kind not in per_kind or not mask.any():
             continue
         rows = np.flatnonzero(mask)
-        subset = model.patches(kind, face_index).subset(rows)
-        if every and (not freeform or getattr(reference, "vectorised", False)):
-            if freeform:
-                reference.reset()
-            errors = measure(subset, reference, **dict(FINE_SEARCH, search_share=None))
-        else:
-            errors = _measure(subset, reference, freeform, fine=True)
+        errors = _measure(model.patches(kind, face_index).subset(rows), reference, freeform,
+                          fine=True, every=every)
         for attr in ("max_abs_radial_percent", "max_normal_deg", "max_abs_distance"):
             values = np.array(getattr(per_kind[kind], attr), dtype=float)
             values[rows] = getattr(errors, attr)
