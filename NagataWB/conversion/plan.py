@@ -44,7 +44,7 @@ class Plan(Planning, Meshing, Assembling, Checking, Refining, Recording):
         self.seconds = {}          # face -> {"mesh": s, "verify": s} of the last pass
         self.mesh_progress = None  # (faces meshed, faces) while the mesher runs
         self.quality_raised = {}   # edge -> count raised for a graded plane's element quality
-        self.edge_profiles = {}    # edge -> (arc length, target spacing) of graded nodes
+        self.edge_profiles = {}    # edge -> (arc length, target spacing[, bound]) of graded nodes
         self.count_sources, self.estimates, self.own_requests = {}, {}, {}
         self.mesh_failed = {}    # face -> why no mesher route could mesh it
         self.deadline = None     # perf_counter time past which no face is measured

@@ -707,7 +707,8 @@ class Planning:
                 if n > requests.get(ei, 1):
                     requests[ei] = n
                     self.quality_raised[ei] = n
-                    self.edge_profiles[ei] = _merge_profile(self.edge_profiles.get(ei), (s, h))
+                    # (a bound: nodes the faces beside it add go where it is coarsest)
+                    self.edge_profiles[ei] = _merge_profile(self.edge_profiles.get(ei), (s, h, True))
         self._even_skewed_grids(face_plans, requests)
 
     def _even_skewed_grids(self, face_plans, requests):
@@ -801,9 +802,11 @@ class Planning:
 
 
 def _merge_profile(old, new):
-    """The finer of two spacing profiles (arc lengths, spacings) of one edge, on the union
-    of their arc lengths."""
+    """The finer of two spacing profiles (arc lengths, spacings[, bound]) of one edge, on
+    the union of their arc lengths; a bound (boundary.graded_lengths) only if both are."""
     if old is None:
         return new
     s = np.union1d(old[0], new[0])
-    return s, np.minimum(np.interp(s, old[0], old[1]), np.interp(s, new[0], new[1]))
+    h = np.minimum(np.interp(s, old[0], old[1]), np.interp(s, new[0], new[1]))
+    bound = len(old) > 2 and bool(old[2]) and len(new) > 2 and bool(new[2])
+    return (s, h, True) if bound else (s, h)

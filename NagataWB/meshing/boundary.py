@@ -14,14 +14,42 @@ from dataclasses import dataclass
 import numpy as np
 
 
+PROFILE_SAMPLES = 513     # arc lengths a spacing profile is resampled at (graded_lengths)
+
+
+def _density_integral(s, density):
+    return np.concatenate([[0.0], np.cumsum(0.5 * (density[1:] + density[:-1]) * np.diff(s))])
+
+
 def graded_lengths(length, n, profile):
     """n+1 arc lengths from 0 to length whose spacing follows profile = (arc lengths,
-    target spacings): equal steps of the integral of 1 / spacing."""
-    s, h = (np.asarray(a, float) for a in profile)
-    density = 1.0 / np.maximum(h, 1e-300)
-    cumulative = np.concatenate([[0.0], np.cumsum(0.5 * (density[1:] + density[:-1]) * np.diff(s))])
+    target spacings[, bound]): equal steps of the integral of 1 / spacing.  A profile
+    whose spacings are a bound (a graded plane's quality: no coarser than this, and
+    bound True) spends the nodes it has over what it asks where it is coarsest: the
+    spacing is min(profile, H), H such that the integral is n.  Scaled down all along
+    instead, a plane's grading (fine at the corners, as long as the face in the middle)
+    left segments of 3.4 on a cylinder of radius 1 beside it, whose 157 nodes asked for
+    0.31, and triangles across its whole quarter that missed by 7 deg.  Other profiles
+    (the curvature's along a profile or a grid's line) are scaled: a refined face asks
+    its grading finer all along."""
+    s, h = (np.asarray(a, float) for a in profile[:2])
+    bound = len(profile) > 2 and bool(profile[2])
+    if len(s) >= 2 and s[-1] > s[0]:
+        t = np.linspace(s[0], s[-1], PROFILE_SAMPLES)
+        s, h = t, np.interp(t, s, h)
+    h = np.maximum(h, 1e-300)
+    cumulative = _density_integral(s, 1.0 / h)
     if not cumulative[-1] > 0:
         return np.linspace(0.0, length, n + 1)
+    if bound and n > cumulative[-1] * (1.0 + 1e-9):
+        lo, hi = 0.0, float(h.max())          # the integral falls as H grows
+        for _ in range(60):
+            mid = 0.5 * (lo + hi)
+            if mid > 0 and _density_integral(s, 1.0 / np.minimum(h, mid))[-1] > n:
+                lo = mid
+            else:
+                hi = mid
+        cumulative = _density_integral(s, 1.0 / np.minimum(h, max(hi, 1e-300)))
     out = np.interp(np.linspace(0.0, cumulative[-1], n + 1), cumulative, s)
     out[0], out[-1] = 0.0, length
     return out
@@ -33,7 +61,8 @@ def discretise_edges(shape, counts, index_of, profiles=None):
     counts {edge: elements}; index_of(edge) -> its EdgeN.  Returns (nodes (N, 3),
     edge_ids {edge: node ids (n+1) in the edge's parameter order}, edge_params {edge:
     parameters of those nodes}).  Nodes are equally spaced in arc length, or graded as
-    profiles {edge: (arc lengths, target spacings)} asks; a degenerate edge (a pole) is
+    profiles {edge: (arc lengths, target spacings[, bound])} asks (graded_lengths); a
+    degenerate edge (a pole) is
     its vertex repeated n+1 times."""
     profiles = profiles or {}
     vertex_ids = {}
