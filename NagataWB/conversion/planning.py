@@ -477,6 +477,7 @@ class Planning:
                 # spacing over the face filled a cylinder of occt_Ball.brep with 84 270
                 # triangles, 66 times its estimate
                 face_plans[fi]["grow"] = PLANE_GRADING
+        self._grids_again(face_plans, requests)
         self.metric_faces = {fi for fi, p in face_plans.items() if p.get("metric")}
         self.aspect_one = aspect_one & self.metric_faces
         estimate, per_face, counts = self._estimate(face_plans, requests)
@@ -663,6 +664,30 @@ class Planning:
                 if self.infos[fi - 1].kind == "plane":
                     face_plans[fi].update(quads=self.options.elements != "tri", size=None,
                                           grading=PLANE_GRADING)
+
+    def _grids_again(self, face_plans, requests):
+        """A curved four-sided face whose chain of grids was broken (_break_chains) is a
+        grid again where, every count planned, its opposite sides came out alike: pairing
+        them then asks nothing of any neighbour, and its rule's quads are what the free
+        layout only approximates (gmsh_Top.brep: 30 tori of a broken chain, each with its
+        own rule's counts on its sides, laid out freely in triangles, all missed by 1.5
+        to 4 times the tolerance; every one of its 41 torus grids met it)."""
+        topo, counts = self._planned(face_plans, requests)
+        for f in topo:
+            fi = f["index"]
+            e = f["edges"]
+            info = self.infos[fi - 1]
+            if fi not in self.chain_broken or fi in self.fallbacks or fi in self.size_maps \
+                    or fi in self.swept or fi in self.tensor or len(e) != 4 \
+                    or info.kind not in ("cylinder", "cone", "torus") or info.surface is None:
+                continue
+            if counts.get(e[0], 1) != counts.get(e[2], 1) or counts.get(e[1], 1) != counts.get(e[3], 1):
+                continue
+            sz = self.sizings[fi]
+            face_plans[fi] = {"quads": sz.element in ("quad", "tri"), "structured": True,
+                              "size": face_plans[fi].get("size")}
+            self.unstructured.discard(fi)
+            self.chain_broken.discard(fi)
 
     def _graded_plane_edges(self, face_plans, requests):
         """Edges of graded planes no coarser than the grading allows where they run: the
