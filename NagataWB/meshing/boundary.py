@@ -14,7 +14,7 @@ from dataclasses import dataclass
 import numpy as np
 
 
-PROFILE_SAMPLES = 513     # arc lengths a spacing profile is resampled at (graded_lengths)
+PROFILE_SAMPLES = 513     # arc lengths a bound spacing profile is resampled at (graded_lengths)
 
 
 def _density_integral(s, density):
@@ -34,7 +34,8 @@ def graded_lengths(length, n, profile):
     its grading finer all along."""
     s, h = (np.asarray(a, float) for a in profile[:2])
     bound = len(profile) > 2 and bool(profile[2])
-    if len(s) >= 2 and s[-1] > s[0]:
+    if bound and len(s) >= 2 and s[-1] > s[0]:
+        # (min(profile, H) integrated on a fine grid: a bound's samples may be coarse)
         t = np.linspace(s[0], s[-1], PROFILE_SAMPLES)
         s, h = t, np.interp(t, s, h)
     h = np.maximum(h, 1e-300)
