@@ -677,15 +677,14 @@ class Planning:
             fi = f["index"]
             e = f["edges"]
             info = self.infos[fi - 1]
-            if fi not in self.chain_broken or fi in self.fallbacks or fi in self.size_maps \
-                    or fi in self.swept or fi in self.tensor or len(e) != 4 \
+            # (an analytic surface: no free-form size map, sweep or transfinite layout)
+            if fi not in self.chain_broken or fi in self.fallbacks or len(e) != 4 \
                     or info.kind not in ("cylinder", "cone", "torus") or info.surface is None:
                 continue
             if counts.get(e[0], 1) != counts.get(e[2], 1) or counts.get(e[1], 1) != counts.get(e[3], 1):
                 continue
-            sz = self.sizings[fi]
-            face_plans[fi] = {"quads": sz.element in ("quad", "tri"), "structured": True,
-                              "size": face_plans[fi].get("size")}
+            # (quads, which the tri policy splits, as on every such grid)
+            face_plans[fi] = {"quads": True, "structured": True, "size": face_plans[fi].get("size")}
             self.unstructured.discard(fi)
             self.chain_broken.discard(fi)
 

@@ -63,8 +63,7 @@ def discretise_edges(shape, counts, index_of, profiles=None):
     edge_ids {edge: node ids (n+1) in the edge's parameter order}, edge_params {edge:
     parameters of those nodes}).  Nodes are equally spaced in arc length, or graded as
     profiles {edge: (arc lengths, target spacings[, bound])} asks (graded_lengths); a
-    degenerate edge (a pole) is
-    its vertex repeated n+1 times."""
+    degenerate edge (a pole) is its vertex repeated n+1 times."""
     profiles = profiles or {}
     vertex_ids = {}
     points = []

@@ -21,9 +21,7 @@ def state(kinds):
     plans = {k: {"quads": False, "structured": False, "size": 0.25} for k in range(1, n + 1)}
     s = SimpleNamespace(
         _planned=planned, chain_broken=set(plans), unstructured=set(plans), fallbacks=set(),
-        size_maps={}, swept={}, tensor={},
-        infos=[SimpleNamespace(kind=k, surface=object()) for k in kinds],
-        sizings={k: SimpleNamespace(element="quad") for k in plans})
+        infos=[SimpleNamespace(kind=k, surface=None if k == "freeform" else object()) for k in kinds])
     return s, plans
 
 
