@@ -97,8 +97,9 @@ class Assembling:
         return model
 
     def _nodes_on_faces(self, mesh):
-        """Mesh nodes, those on CAD edges moved onto all their faces' exact surfaces, and
-        the faces' interior nodes carried along with them (_carry_interiors).
+        """Mesh nodes, those on CAD edges run into their vertices (edges_onto_vertices)
+        and moved onto all their faces' exact surfaces, and the faces' interior nodes
+        carried along with them (_carry_interiors).
 
         The mesher puts edge nodes on the CAD edge curve, which a file may store up to
         its edge tolerance off the faces (4e-3 mm in gmsh_t20_data.step); a node off its
@@ -109,7 +110,9 @@ class Assembling:
         only onto a point of all of them near the node (see below)."""
         from core.surfaces import nearest_common_point
         original = np.array(mesh.nodes, float)
-        nodes = original.copy()
+        shifted = edges_onto_vertices(original, mesh.edges, self.edges, math.tan(math.radians(self.smooth_deg)),
+                                      RAMP_MIN_GAP * self.size)
+        nodes = shifted.copy()
         faces_of, tolerance = {}, {}
         # each edge node's distance to the nearest node beside it along its edges
         spacing = np.full(len(nodes), np.inf)
@@ -169,7 +172,7 @@ class Assembling:
         if turned and len(far):
             # the far moves of the faces whose elements turned over are taken back
             back = np.array([i for i in far if faces_of[int(i)] & turned], np.int64)
-            nodes[back] = original[back]
+            nodes[back] = shifted[back]
             interior = np.ones(len(nodes), bool)
             interior[list(faces_of)] = False
             nodes[interior] = original[interior]
@@ -335,6 +338,35 @@ class Assembling:
                 tangents = np.where(crossing[:, None], line, tangents)
             for k in range(len(ids) - 1):
                 asm.set_sharp_edge(ids[k], ids[k + 1], tangents[k], tangents[k + 1])
+
+
+def edges_onto_vertices(nodes, chains, edges, slope, least):
+    """Mesh nodes (N, 3) with each CAD edge's inner nodes shifted so that the edge runs
+    into its end vertices (a copy): chains {edge index: node ids from its first
+    parameter to its last}, edges the CAD edges (index - 1).  A file may store a vertex
+    up to its tolerance off the ends of its edges' curves (gmsh_SampleCrankshaft4A.stp:
+    0.149 mm at the end of a 22.5 mm edge), and the mesher puts a vertex node on the
+    vertex and the nodes beside it on the curve: that jump, taken up by one spacing
+    along the edge, tilted the patches of all three faces at the vertex by 12 deg.
+    Shifted by the two end mismatches, blended linearly in arc length, the edge's
+    offset from each face changes by the mismatch over the edge's length instead.  An
+    edge whose mismatches are at most slope times the spacing beside them, plus least,
+    is left as it is (gmsh_periodic_u_cst.step: 1.5e-5 mm at a 0.8 mm spacing)."""
+    out = np.array(nodes, float, copy=True)
+    for ei, ids in chains.items():
+        ids = np.asarray(ids, np.int64)
+        edge = edges[ei - 1]
+        if len(ids) < 3 or edge.Degenerated:
+            continue
+        m0 = nodes[ids[0]] - np.array(tuple(edge.valueAt(edge.FirstParameter)))
+        m1 = nodes[ids[-1]] - np.array(tuple(edge.valueAt(edge.LastParameter)))
+        seg = np.linalg.norm(np.diff(nodes[ids], axis=0), axis=1)
+        if np.linalg.norm(m0) <= slope * seg[0] + least and np.linalg.norm(m1) <= slope * seg[-1] + least:
+            continue
+        run = np.concatenate([[0.0], np.cumsum(seg)])
+        w = (run / max(run[-1], 1e-300))[1:-1, None]
+        out[ids[1:-1]] = nodes[ids[1:-1]] + (1.0 - w) * m0 + w * m1
+    return out
 
 
 def _interior_laplacian(ids, on_edges, tri, quad):

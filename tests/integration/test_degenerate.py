@@ -308,3 +308,23 @@ def test_a_revolved_nose_is_an_apex_and_a_sphere_s_pole_is_not():
             tip = np.array(tuple(face.normalAt(u, pole_v - 1e-4 * (pole_v - ring_v))))
             assert np.degrees(np.arccos(min(1.0, float(ruling @ tip)))) < 0.01
             assert np.degrees(np.arccos(min(1.0, float(ruling @ normals[ring_id])))) > 0.1
+
+
+def test_an_edge_whose_curve_ends_off_its_vertex_is_run_into_it():
+    """A vertex 0.1 off the start of its edge's curve (a file's tolerance allows it;
+    gmsh_SampleCrankshaft4A.stp has 0.149 mm): the edge's inner nodes, on the curve, are
+    shifted by that mismatch at the vertex's end, falling linearly in arc length to none
+    at the other end, so that no jump is left beside the vertex.  A mismatch under the smooth angle's
+    slope times the spacing (1e-6 at 1 mm) moves nothing."""
+    import math
+    from NagataWB.conversion.assembly import edges_onto_vertices
+    edge = Part.LineSegment(FreeCAD.Vector(0, 0, 0), FreeCAD.Vector(10, 0, 0)).toShape()
+    slope = math.tan(math.radians(0.05))
+    for lift, moved in ((0.1, True), (1e-6, False)):
+        nodes = np.array([[k, 0.0, 0.0] for k in range(11)])
+        nodes[0, 2] = lift
+        out = edges_onto_vertices(nodes, {1: np.arange(11)}, [edge], slope, 1e-9)
+        run = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(nodes, axis=0), axis=1))]
+        want = lift * (1.0 - run / run[-1]) if moved else np.r_[lift, np.zeros(10)]
+        assert np.allclose(out[:, 2], want, atol=1e-12), out
+        assert np.allclose(out[:, :2], nodes[:, :2])
