@@ -36,7 +36,7 @@ def to_markdown(report):
                  report["elements"], ", flipped" if report["flip"] else ""), "",
              "| total | value |", "|---|---|"]
     for key in ("faces", "faces_failed", "patches", "tri", "quad", "nodes", "max_radial_percent",
-                "max_normal_deg", "max_distance", "max_gap", "averaged_edges", "split_quads", "straightened_edges", "boundary_edges", "orientation_errors",
+                "max_normal_deg", "max_distance", "max_gap", "averaged_edges", "split_quads", "flipped_triangles", "straightened_edges", "boundary_edges", "orientation_errors",
                 "refine_passes", "status"):
         if key in tot:
             lines.append("| %s | %s |" % (key, _fmt(tot[key])))

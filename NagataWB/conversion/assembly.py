@@ -19,6 +19,7 @@ class Assembling:
         from NagataWB.verification import bspline
         nodes = self._nodes_on_faces(mesh)
         self.turned_normals = 0
+        self.flipped_triangles = 0
         extra_nodes = []
         asm_faces = []
         for fi, info in enumerate(self.infos, start=1):
@@ -78,6 +79,14 @@ class Assembling:
                         at_apex = np.zeros(int(ids.max()) + 1, bool)
                         at_apex[sorted(apex)] = True
                         tri, quad = _collapse_corners(tri, quad, at_apex)
+            if info.surface is None and len(tri) and fi not in self.cusps and not apex:
+                # (a free-form face's mesh, laid out in its parameter plane; an analytic
+                # face's long triangles along its generators are its rule's, and a cusp's
+                # slivers the geometry's)
+                at = np.zeros((len(nodes), 3))
+                at[ids] = normals
+                tri, flips = assemble.flip_tilted_triangles(nodes, tri, at)
+                self.flipped_triangles += flips
             asm.add_face(fi, ids, normals, tri, quad, info.surface, apex_nodes=apex)
             if fi in self.cusps and len(quad):
                 # the side across a collapsed cusp element is straight: its c would be the

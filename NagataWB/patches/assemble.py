@@ -36,6 +36,11 @@ from core.nagata import QUAD_EDGES, TRI_EDGES, normal_edge_c, tangent_edge_c
 from core.surfaces import Cone, Plane, angle_deg
 from NagataWB.cadinput import faceeval
 
+# a free-form triangle whose plane is this far off its nodes' normals is flipped with its
+# neighbour where that lowers the pair's tilt (flip_tilted_triangles); a layout by the
+# seed's rules has its facets within half an element's turn, a few degrees
+FLIP_TILT_DEG = 10.0
+
 
 def _unit(v):
     n = np.linalg.norm(v, axis=-1, keepdims=True)
@@ -465,6 +470,65 @@ def straighten_cusp_sides(model, cusp_nodes, faces):
     for b, (kind, _, _, _, _) in enumerate(built):
         patches[kind][rows[rows[:, 0] == b, 1]] = True
     return int(len(np.unique(group[np.flatnonzero(hit)[curved]]))), patches
+
+
+def _facet_tilts(x, tri, normals):
+    """Angles (T,) in degrees between each triangle's plane and the mean of its nodes'
+    normals (normals (N, 3) at the nodes x), and the planes' normals (T, 3)."""
+    p = x[tri]
+    facet = np.cross(p[:, 1] - p[:, 0], p[:, 2] - p[:, 0])
+    return angle_deg(facet, normals[tri].sum(axis=1)), facet
+
+
+def flip_tilted_triangles(x, tri, normals, tilt_deg=FLIP_TILT_DEG, rounds=4):
+    """Triangles tri (T, 3) of one face over nodes x (N, 3) whose plane is over tilt_deg
+    off their nodes' normals (normals (N, 3)) get their longest side flipped with the
+    triangle beside it, where the new side is the shorter and the larger tilt of the
+    pair falls.  Such a triangle
+    has three nodes nearly on a line, or on the surface's far side of each other: a
+    patch on it has no tangent plane of its own, and its normal is its quadratic terms'
+    alone (B-spline faces of a part laid out in a skewed parameter plane: corners of 152
+    to 176 deg, patches 26 to 80 deg off the CAD normal).  Returns the new tri (a copy)
+    and how many sides were flipped."""
+    tri = np.array(tri, np.int64).reshape(-1, 3)
+    flips = 0
+    for _ in range(rounds):
+        if not len(tri):
+            break
+        tilt, _ = _facet_tilts(x, tri, normals)
+        bad = np.flatnonzero(tilt > tilt_deg)
+        if not len(bad):
+            break
+        sides = {}
+        for t, (i, j, k) in enumerate(tri.tolist()):
+            for a, b in ((i, j), (j, k), (k, i)):
+                sides.setdefault((min(a, b), max(a, b)), []).append(t)
+        used = set()
+        for t in bad[np.argsort(-tilt[bad])].tolist():
+            p = x[tri[t]]
+            k = int(np.argmax(np.linalg.norm(p[[1, 2, 0]] - p[[2, 0, 1]], axis=1)))
+            c, a, b = tri[t, k], tri[t, (k + 1) % 3], tri[t, (k + 2) % 3]   # t is (a, b, c)
+            across = [s for s in sides.get((min(a, b), max(a, b)), ()) if s != t]
+            if len(across) != 1 or t in used or across[0] in used:
+                continue                   # a boundary side, or one changed this round
+            s = across[0]
+            d = next(int(v) for v in tri[s] if v != a and v != b)
+            if d == c or (min(c, d), max(c, d)) in sides:
+                continue
+            if np.linalg.norm(x[c] - x[d]) >= np.linalg.norm(x[a] - x[b]):
+                continue                   # (a longer side spans more of the surface's turn)
+            new = np.array([[c, a, d], [d, b, c]], np.int64)
+            new_tilt, facet = _facet_tilts(x, new, normals)
+            if (np.einsum("ij,ij->i", facet, normals[new].sum(axis=1)) <= 0.0).any():
+                continue                   # the quad (a, d, b, c) is not convex
+            if new_tilt.max() >= max(tilt[t], tilt[s]):
+                continue
+            tri[t], tri[s] = new
+            used.update((t, s))
+            flips += 1
+        if not used:
+            break
+    return tri, flips
 
 
 def split_inverted_quads(model, faces):

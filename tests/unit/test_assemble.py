@@ -192,3 +192,48 @@ def test_a_cusp_quads_sides_at_its_corner_are_made_straight_on_both_faces():
     assert abs(normal[0, 0, 2]) > 1.0 - 1e-9, normal
     # not a face asked for: nothing changes
     assert straighten_cusp_sides(model, {0}, {3})[0] == 0
+
+
+def _fan(lift):
+    """Four triangles of a unit square around a node c near the middle of side a-b (a cap:
+    a, c, b nearly on a line), c lifted by `lift` off the plane z = 0 whose normal the
+    nodes carry."""
+    from NagataWB.patches.assemble import flip_tilted_triangles  # noqa: F401
+    x = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, 0.02, lift], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0]])
+    tri = np.array([[0, 1, 2], [1, 0, 3], [0, 2, 4], [2, 1, 4]])
+    return x, tri, np.tile([0.0, 0.0, 1.0], (len(x), 1))
+
+
+def test_a_triangle_tilted_off_its_nodes_normals_is_flipped_with_its_neighbour():
+    """A cap whose plane stands 68 deg off its nodes' normals (its three nodes nearly on
+    a line, the middle one 0.05 above the others) has its long side flipped: the two new
+    triangles lie within the tilt limit, turn the way the old ones did, and the mesh
+    covers the same square."""
+    from NagataWB.patches.assemble import FLIP_TILT_DEG, _facet_tilts, flip_tilted_triangles
+    x, tri, normals = _fan(0.05)
+    before, _ = _facet_tilts(x, tri, normals)
+    assert before.max() > 60.0
+    out, flips = flip_tilted_triangles(x, tri, normals)
+    assert flips == 1
+    after, facet = _facet_tilts(x, out, normals)
+    assert after.max() < FLIP_TILT_DEG and (facet[:, 2] > 0).all()
+    assert np.isclose(np.linalg.norm(facet, axis=1).sum() / 2, 2.0, rtol=0.01)   # area 2 x 1
+    # the side a-b is gone, the side c-d is there
+    sides = {frozenset(map(int, (t[i], t[(i + 1) % 3]))) for t in out for i in range(3)}
+    assert frozenset((0, 1)) not in sides and frozenset((2, 3)) in sides
+
+
+def test_triangles_within_the_tilt_limit_and_boundary_sides_are_not_flipped():
+    """The same fan in its plane (tilt 0) is left as it is; a tilted cap on the boundary
+    (no triangle across its long side) is too, and one whose flip would fold (the node
+    across lying on the cap's side of its long side) is not flipped."""
+    from NagataWB.patches.assemble import flip_tilted_triangles
+    x, tri, normals = _fan(0.0)
+    out, flips = flip_tilted_triangles(x, tri, normals)
+    assert flips == 0 and np.array_equal(out, tri)
+    x, tri, normals = _fan(0.05)
+    out, flips = flip_tilted_triangles(x, tri[[0, 2, 3]], normals)
+    assert flips == 0
+    x[3] = [4.0, -0.01, 0.0]       # d past b: the quad a, d, b, c is not convex
+    out, flips = flip_tilted_triangles(x, tri[:2], normals)
+    assert flips == 0
