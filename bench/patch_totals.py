@@ -172,20 +172,21 @@ def main(argv=None):
     args = ap.parse_args(argv)
     files = args.files or inputs()
     os.makedirs(args.out, exist_ok=True)
-    after = []
-    for f in files:
-        after.append(convert(args.nagata, f, args.timeout))
-        print("after ", after[-1], flush=True)
-        _write(args.out, after, None, args.before)       # (what is measured so far)
     before = None
     saved_peers = None
     if args.before_json:
+        # (read first: it may be the OUT/patch_totals.json written over below)
         with open(args.before_json) as fh:
             saved = json.load(fh)
         before, args.before = saved["after"], args.before or saved.get("rev")
         # (gmsh's meshes do not depend on our revision: an earlier run's serve)
         saved_peers = saved.get("gmsh_peer")
-    elif args.before:
+    after = []
+    for f in files:
+        after.append(convert(args.nagata, f, args.timeout))
+        print("after ", after[-1], flush=True)
+        _write(args.out, after, before, args.before, saved_peers)       # (what is measured so far)
+    if not args.before_json and args.before:
         tree = worktree(args.before)
         try:
             before = []

@@ -217,3 +217,29 @@ def test_unreached_sweeps_give_bounds():
     assert "more than 20000" in text and "QUAD9 <= 0.00 met" in text
     assert "- at least 10x fewer elements than flat facets: met in 1 of 1 comparisons" in text
     assert "maximum normal error at most 1/3 of gmsh's: met in 1 of 2 comparisons (1 undetermined)" in text
+
+
+def test_patch_totals_keeps_the_earlier_run_it_is_given_in_its_own_output(tmp_path):
+    """bench/patch_totals.py --before-json OUT/patch_totals.json (the bench's own way of
+    running: the last run is the before) reads that run before it writes over it: the
+    before figures in the new file are the old run's, not the new one's (which it read
+    when it wrote its first file before reading)."""
+    script = os.path.join(ROOT, "bench", "patch_totals.py")
+    sample = os.path.join(ROOT, "resources", "samples", "bending_punch.step")
+    out = str(tmp_path)
+    first = subprocess.run(["/usr/bin/python3", script, "--out", out, sample],
+                           capture_output=True, text=True, timeout=240, cwd=ROOT)
+    assert first.returncode == 0, first.stderr[-2000:]
+    with open(os.path.join(out, "patch_totals.json")) as fh:
+        old = json.load(fh)
+    other = os.path.join(ROOT, "resources", "samples", "bending_die.step")
+    again = subprocess.run(["/usr/bin/python3", script, "--out", out, "--before-json",
+                            os.path.join(out, "patch_totals.json"), other],
+                           capture_output=True, text=True, timeout=240, cwd=ROOT)
+    assert again.returncode == 0, again.stderr[-2000:]
+    with open(os.path.join(out, "patch_totals.json")) as fh:
+        new = json.load(fh)
+    assert [r["file"] for r in old["after"]] == ["bending_punch.step"]
+    assert new["before"] == old["after"] and [r["file"] for r in new["after"]] == ["bending_die.step"]
+    with open(os.path.join(out, "RESULTS_patches.md")) as fh:
+        assert "before: patches" in fh.read()
