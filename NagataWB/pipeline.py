@@ -275,8 +275,8 @@ def convert(source, options=None, name=None):
               "straightened_edges": plan.straightened_edges,
               # quads cut into two triangles at an inverted corner (not beside a cusp)
               "split_quads": plan.split_quads,
-              # free-form triangles with a corner of nearly 180 deg whose far side was
-              # flipped with the triangle beside it
+              # free-form triangles whose plane stood over FLIP_TILT_DEG off their nodes'
+              # normals, their longest side flipped with the triangle beside it
               "flipped_triangles": plan.flipped_triangles,
               # node normals OCC gave against those of every element around them, replaced
               # by the normal just inside an element

@@ -83,9 +83,10 @@ class Assembling:
                 # (a free-form face's mesh, laid out in its parameter plane; an analytic
                 # face's long triangles along its generators are its rule's, and a cusp's
                 # slivers the geometry's)
-                at = np.zeros((len(nodes), 3))
-                at[ids] = normals
-                tri, flips = assemble.flip_tilted_triangles(nodes, tri, at)
+                order = np.argsort(ids)
+                local = order[np.searchsorted(ids[order], tri)]      # rows of ids
+                local, flips = assemble.flip_tilted_triangles(nodes[ids], local, normals)
+                tri = ids[local]
                 self.flipped_triangles += flips
             asm.add_face(fi, ids, normals, tri, quad, info.surface, apex_nodes=apex)
             if fi in self.cusps and len(quad):

@@ -62,7 +62,7 @@ class Plan(Planning, Meshing, Assembling, Checking, Refining, Recording):
         self.averaged_edges = 0  # shared mesh edges given their faces' mean curve (last pass)
         self.straightened_edges = 0  # mesh edges whose curves were straightened where patches folded
         self.split_quads = 0     # quads cut into two triangles at an inverted corner (last pass)
-        self.flipped_triangles = 0   # free-form triangles' sides flipped at a flat corner (last pass)
+        self.flipped_triangles = 0   # free-form triangles' sides flipped where they tilted (last pass)
         self.turned_normals = 0  # node normals OCC gave against all their neighbours' (last pass)
         from NagataWB.meshing.mesher import FaceMeshCache
         self.mesh_cache = FaceMeshCache()   # faces unchanged since the last pass keep their mesh

@@ -483,13 +483,13 @@ def _facet_tilts(x, tri, normals):
 def flip_tilted_triangles(x, tri, normals, tilt_deg=FLIP_TILT_DEG, rounds=4):
     """Triangles tri (T, 3) of one face over nodes x (N, 3) whose plane is over tilt_deg
     off their nodes' normals (normals (N, 3)) get their longest side flipped with the
-    triangle beside it, where the new side is the shorter and the larger tilt of the
-    pair falls.  Such a triangle
-    has three nodes nearly on a line, or on the surface's far side of each other: a
-    patch on it has no tangent plane of its own, and its normal is its quadratic terms'
-    alone (B-spline faces of a part laid out in a skewed parameter plane: corners of 152
-    to 176 deg, patches 26 to 80 deg off the CAD normal).  Returns the new tri (a copy)
-    and how many sides were flipped."""
+    triangle beside it, where the new side is the shorter, both new triangles turn the
+    way the normals do and the larger tilt of the pair falls.  Such a triangle has three
+    nodes nearly on a line: a patch on it has no tangent plane of its own, and its
+    normal is its quadratic terms' alone (B-spline faces of a part laid out in a skewed
+    parameter plane: corners of 152 to 176 deg, patches 26 to 80 deg off the CAD
+    normal).  Like boundary.fix_ears's swaps, in 3D.  Returns the new tri (a copy) and
+    how many sides were flipped."""
     tri = np.array(tri, np.int64).reshape(-1, 3)
     flips = 0
     for _ in range(rounds):
@@ -520,7 +520,7 @@ def flip_tilted_triangles(x, tri, normals, tilt_deg=FLIP_TILT_DEG, rounds=4):
             new = np.array([[c, a, d], [d, b, c]], np.int64)
             new_tilt, facet = _facet_tilts(x, new, normals)
             if (np.einsum("ij,ij->i", facet, normals[new].sum(axis=1)) <= 0.0).any():
-                continue                   # the quad (a, d, b, c) is not convex
+                continue                   # one turns over: the quad (a, d, b, c) is not convex
             if new_tilt.max() >= max(tilt[t], tilt[s]):
                 continue
             tri[t], tri[s] = new
