@@ -237,3 +237,14 @@ def test_triangles_within_the_tilt_limit_and_boundary_sides_are_not_flipped():
     x[3] = [4.0, -0.01, 0.0]       # d past b: the quad a, d, b, c is not convex
     out, flips = flip_tilted_triangles(x, tri[:2], normals)
     assert flips == 0
+
+
+def test_a_collapsed_triangle_across_a_tilted_one_is_left_alone():
+    """The triangle across the tilted cap's long side is collapsed (its third corner one
+    of the side's): no flip, no error."""
+    from NagataWB.patches.assemble import flip_tilted_triangles
+    x, tri, normals = _fan(0.05)
+    tri = tri.copy()
+    tri[1] = [1, 0, 0]
+    out, flips = flip_tilted_triangles(x, tri, normals)
+    assert flips == 0 and np.array_equal(out, tri)
