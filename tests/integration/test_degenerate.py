@@ -314,8 +314,8 @@ def test_an_edge_whose_curve_ends_off_its_vertex_is_run_into_it():
     """A vertex 0.1 off the start of its edge's curve (a file's tolerance allows it;
     gmsh_SampleCrankshaft4A.stp has 0.149 mm): the edge's inner nodes, on the curve, are
     shifted by that mismatch at the vertex's end, falling linearly in arc length to none
-    at the other end, so that no jump is left beside the vertex.  A mismatch under the smooth angle's
-    slope times the spacing (1e-6 at 1 mm) moves nothing."""
+    at the other end, so that no jump is left beside the vertex.  A mismatch under the
+    smooth angle's slope times the spacing (1e-6 at 1 mm) moves nothing."""
     import math
     from NagataWB.conversion.assembly import edges_onto_vertices
     edge = Part.LineSegment(FreeCAD.Vector(0, 0, 0), FreeCAD.Vector(10, 0, 0)).toShape()

@@ -195,10 +195,9 @@ def test_a_cusp_quads_sides_at_its_corner_are_made_straight_on_both_faces():
 
 
 def _fan(lift):
-    """Four triangles of a unit square around a node c near the middle of side a-b (a cap:
-    a, c, b nearly on a line), c lifted by `lift` off the plane z = 0 whose normal the
-    nodes carry."""
-    from NagataWB.patches.assemble import flip_tilted_triangles  # noqa: F401
+    """Four triangles of a diamond (diagonals a-b and d-e, 2 long) around a node c near the
+    middle of a-b (a cap: a, c, b nearly on a line), c lifted by `lift` off the plane
+    z = 0 whose normal the nodes carry."""
     x = np.array([[0.0, 0.0, 0.0], [2.0, 0.0, 0.0], [1.0, 0.02, lift], [1.0, -1.0, 0.0], [1.0, 1.0, 0.0]])
     tri = np.array([[0, 1, 2], [1, 0, 3], [0, 2, 4], [2, 1, 4]])
     return x, tri, np.tile([0.0, 0.0, 1.0], (len(x), 1))
@@ -217,7 +216,7 @@ def test_a_triangle_tilted_off_its_nodes_normals_is_flipped_with_its_neighbour()
     assert flips == 1
     after, facet = _facet_tilts(x, out, normals)
     assert after.max() < FLIP_TILT_DEG and (facet[:, 2] > 0).all()
-    assert np.isclose(np.linalg.norm(facet, axis=1).sum() / 2, 2.0, rtol=0.01)   # area 2 x 1
+    assert np.isclose(np.linalg.norm(facet, axis=1).sum() / 2, 2.0, rtol=0.01)   # the diamond's
     # the side a-b is gone, the side c-d is there
     sides = {frozenset(map(int, (t[i], t[(i + 1) % 3]))) for t in out for i in range(3)}
     assert frozenset((0, 1)) not in sides and frozenset((2, 3)) in sides
