@@ -120,8 +120,8 @@ class Assembling:
         only onto a point of all of them near the node (see below)."""
         from core.surfaces import nearest_common_point
         original = np.array(mesh.nodes, float)
-        shifted = edges_onto_vertices(original, mesh.edges, self.edges, math.tan(math.radians(self.smooth_deg)),
-                                      RAMP_MIN_GAP * self.size)
+        shifted = edges_onto_vertices(original, mesh.edges, self.edge_samples,
+                                      math.tan(math.radians(self.smooth_deg)), RAMP_MIN_GAP * self.size)
         nodes = shifted.copy()
         faces_of, tolerance = {}, {}
         # each edge node's distance to the nearest node beside it along its edges
@@ -350,10 +350,12 @@ class Assembling:
                 asm.set_sharp_edge(ids[k], ids[k + 1], tangents[k], tangents[k + 1])
 
 
-def edges_onto_vertices(nodes, chains, edges, slope, least):
+def edges_onto_vertices(nodes, chains, samples, slope, least):
     """Mesh nodes (N, 3) with each CAD edge's inner nodes shifted so that the edge runs
     into its end vertices (a copy): chains {edge index: node ids from its first
-    parameter to its last}, edges the CAD edges (index - 1).  A file may store a vertex
+    parameter to its last}, samples {edge index: points along its curve from its first
+    parameter to its last, as sizing.edge_points gives; none for a degenerate edge},
+    whose first and last are the curve's ends.  A file may store a vertex
     up to its tolerance off the ends of its edges' curves (gmsh_SampleCrankshaft4A.stp:
     0.149 mm at the end of a 22.5 mm edge), and the mesher puts a vertex node on the
     vertex and the nodes beside it on the curve: that jump, taken up by one spacing
@@ -365,11 +367,9 @@ def edges_onto_vertices(nodes, chains, edges, slope, least):
     out = np.array(nodes, float, copy=True)
     for ei, ids in chains.items():
         ids = np.asarray(ids, np.int64)
-        edge = edges[ei - 1]
-        if len(ids) < 3 or edge.Degenerated:
+        if len(ids) < 3 or ei not in samples:
             continue
-        m0 = nodes[ids[0]] - np.array(tuple(edge.valueAt(edge.FirstParameter)))
-        m1 = nodes[ids[-1]] - np.array(tuple(edge.valueAt(edge.LastParameter)))
+        m0, m1 = nodes[ids[0]] - samples[ei][0], nodes[ids[-1]] - samples[ei][-1]
         seg = np.linalg.norm(np.diff(nodes[ids], axis=0), axis=1)
         if np.linalg.norm(m0) <= slope * seg[0] + least and np.linalg.norm(m1) <= slope * seg[-1] + least:
             continue

@@ -318,12 +318,13 @@ def test_an_edge_whose_curve_ends_off_its_vertex_is_run_into_it():
     smooth angle's slope times the spacing (1e-6 at 1 mm) moves nothing."""
     import math
     from NagataWB.conversion.assembly import edges_onto_vertices
+    from NagataWB.meshing.sizing import edge_points
     edge = Part.LineSegment(FreeCAD.Vector(0, 0, 0), FreeCAD.Vector(10, 0, 0)).toShape()
     slope = math.tan(math.radians(0.05))
     for lift, moved in ((0.1, True), (1e-6, False)):
         nodes = np.array([[k, 0.0, 0.0] for k in range(11)])
         nodes[0, 2] = lift
-        out = edges_onto_vertices(nodes, {1: np.arange(11)}, [edge], slope, 1e-9)
+        out = edges_onto_vertices(nodes, {1: np.arange(11)}, {1: edge_points(edge)}, slope, 1e-9)
         run = np.r_[0.0, np.cumsum(np.linalg.norm(np.diff(nodes, axis=0), axis=1))]
         want = lift * (1.0 - run / run[-1]) if moved else np.r_[lift, np.zeros(10)]
         assert np.allclose(out[:, 2], want, atol=1e-12), out
